@@ -1,0 +1,83 @@
+"""Pinhole camera with radial-tangential (OpenCV ``k1 k2 p1 p2 k3``) distortion."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .errors import CameraError
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Intrinsics of a monocular camera.
+
+    Attributes:
+        width, height: image size in pixels.
+        fx, fy, cx, cy: focal lengths and principal point in pixels.
+        dist: (k1, k2, p1, p2, k3) distortion coefficients; all zero for rectified images.
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    dist: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
+
+    def __post_init__(self) -> None:
+        values = (self.fx, self.fy, self.cx, self.cy, *self.dist)
+        if not np.all(np.isfinite(values)):
+            raise CameraError(f"camera intrinsics must be finite numbers, got {values}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise CameraError(f"camera focal length must be positive, got fx={self.fx} fy={self.fy}")
+        if self.width <= 0 or self.height <= 0:
+            raise CameraError(f"camera image size must be positive, got {self.width}x{self.height}")
+        if len(self.dist) != 5:
+            raise CameraError(f"camera distortion needs 5 values (k1 k2 p1 p2 k3), got {self.dist}")
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) float64 intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def distortion(self) -> np.ndarray:
+        """(5,) float64 distortion vector in OpenCV's order."""
+        return np.asarray(self.dist, dtype=np.float64)
+
+    @property
+    def is_distorted(self) -> bool:
+        return bool(np.any(self.distortion != 0.0))
+
+    def undistort_points(self, points_xy: np.ndarray) -> np.ndarray:
+        """Distorted pixels (N, 2) -> ideal pinhole pixels (N, 2) float64, same K."""
+        pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+        if not self.is_distorted or len(pts) == 0:
+            return pts.copy()
+        out = cv2.undistortPoints(pts.reshape(-1, 1, 2), self.K, self.distortion, P=self.K)
+        return out.reshape(-1, 2)
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N, 3) -> ideal (undistorted) pixels (N, 2) float64."""
+        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        z = p[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = self.fx * p[:, 0] / z + self.cx
+            v = self.fy * p[:, 1] / z + self.cy
+        return np.stack([u, v], axis=1)
+
+    def scaled(self, factor: float) -> "Camera":
+        """The same camera for images resized by ``factor``."""
+        return Camera(
+            width=int(round(self.width * factor)),
+            height=int(round(self.height * factor)),
+            fx=self.fx * factor,
+            fy=self.fy * factor,
+            cx=(self.cx + 0.5) * factor - 0.5,
+            cy=(self.cy + 0.5) * factor - 0.5,
+            dist=self.dist,
+        )

@@ -1,0 +1,181 @@
+"""Configuration: frozen dataclasses whose defaults are the single source of truth.
+
+A YAML file or ``--set key=value`` arguments only override them. An unknown key is an error
+that names the key and the keys allowed at that level.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class FeatureConfig:
+    """ORB detection over a scale pyramid, spread over a grid of cells."""
+
+    n_features: int = 2000
+    scale_factor: float = 1.2
+    n_levels: int = 8
+    fast_threshold: int = 20
+    min_fast_threshold: int = 7
+    grid_cell_px: int = 32  # the image is split into cells this size so features spread out
+    edge_threshold: int = 19
+
+
+@dataclasses.dataclass(frozen=True)
+class InitConfig:
+    """Two-view initialization."""
+
+    min_matches: int = 100
+    min_parallax_deg: float = 1.0
+    min_inliers: int = 80
+    min_triangulated: int = 60
+    ransac_threshold_px: float = 1.0
+    max_frames_apart: int = 15
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingConfig:
+    """Pose of one frame against the map."""
+
+    search_radius_px: float = 15.0
+    max_hamming: int = 64
+    ratio: float = 0.9
+    min_inliers: int = 30
+    pnp_reprojection_px: float = 3.0
+
+
+@dataclasses.dataclass(frozen=True)
+class MappingConfig:
+    """Keyframe selection, triangulation and culling."""
+
+    keyframe_min_frames: int = 1
+    keyframe_max_frames: int = 10
+    keyframe_tracked_ratio: float = 0.8
+    min_triangulation_angle_deg: float = 1.0
+    max_reprojection_px: float = 2.5
+    local_keyframes: int = 10
+
+
+@dataclasses.dataclass(frozen=True)
+class BackendConfig:
+    """Local bundle adjustment over a sliding window of keyframes."""
+
+    window_size: int = 8
+    fixed_keyframes: int = 2
+    huber_px: float = 2.0
+    iterations: int = 10
+    pixel_sigma: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class VOConfig:
+    """Everything the odometry reads."""
+
+    features: FeatureConfig = dataclasses.field(default_factory=FeatureConfig)
+    init: InitConfig = dataclasses.field(default_factory=InitConfig)
+    tracking: TrackingConfig = dataclasses.field(default_factory=TrackingConfig)
+    mapping: MappingConfig = dataclasses.field(default_factory=MappingConfig)
+    backend: BackendConfig = dataclasses.field(default_factory=BackendConfig)
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A plain nested dict of a config dataclass (for ``run.json``)."""
+    return dataclasses.asdict(cfg)
+
+
+def _coerce(value: Any, target: type, key: str) -> Any:
+    if isinstance(value, str) and target is not str:
+        try:
+            if target is bool:
+                low = value.strip().lower()
+                if low in ("1", "true", "yes", "on"):
+                    return True
+                if low in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(value)
+            return target(value)
+        except ValueError:
+            raise ConfigError(f"config key {key!r} expects {target.__name__}, got {value!r}") from None
+    if target is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if target in (int, float, bool, str) and not isinstance(value, target):
+        raise ConfigError(f"config key {key!r} expects {target.__name__}, got {value!r}")
+    if target is int and isinstance(value, bool):
+        raise ConfigError(f"config key {key!r} expects int, got {value!r}")
+    return value
+
+
+def override(cfg: Any, changes: dict[str, Any], prefix: str = "") -> Any:
+    """A copy of dataclass ``cfg`` with nested ``changes`` applied.
+
+    Args:
+        cfg: a config dataclass instance.
+        changes: nested dict (``{"features": {"n_features": 1000}}``) or dotted keys
+            (``{"features.n_features": 1000}``).
+    Raises:
+        ConfigError: for an unknown key or a value of the wrong type.
+    """
+    nested: dict[str, Any] = {}
+    for key, value in changes.items():
+        head, _, rest = str(key).partition(".")
+        if rest:
+            nested.setdefault(head, {})
+            if not isinstance(nested[head], dict):
+                raise ConfigError(f"config key {prefix + head!r} is set both as a value and a section")
+            nested[head][rest] = value
+        else:
+            if isinstance(value, dict) and isinstance(nested.get(head), dict):
+                nested[head].update(value)
+            else:
+                nested[head] = value
+    fields = {f.name: f for f in dataclasses.fields(cfg)}
+    hints = typing.get_type_hints(type(cfg))
+    updates: dict[str, Any] = {}
+    for key, value in nested.items():
+        if key not in fields:
+            allowed = ", ".join(sorted(fields))
+            raise ConfigError(f"unknown config key {prefix + key!r}; allowed: {allowed}")
+        current = getattr(cfg, key)
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise ConfigError(f"config key {prefix + key!r} is a section; give its keys")
+            updates[key] = override(current, value, prefix + key + ".")
+        else:
+            updates[key] = _coerce(value, hints[key], prefix + key)
+    return dataclasses.replace(cfg, **updates)
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML config file into a dict (an empty file gives {})."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {p} not found")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {p} is not valid YAML: {exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {p} must hold a mapping of keys, got {type(data).__name__}")
+    return data
+
+
+def parse_key_values(items: list[str] | None, what: str = "argument") -> dict[str, str]:
+    """``["a=1", "b=x"]`` -> ``{"a": "1", "b": "x"}``; a malformed item is a ConfigError."""
+    out: dict[str, str] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"{what} {item!r} must look like key=value")
+        out[key] = value.strip()
+    return out

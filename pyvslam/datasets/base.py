@@ -1,0 +1,87 @@
+"""What every dataset loader gives: a lazily read sequence of gray frames, a camera, ground truth."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..camera import Camera
+from ..errors import DatasetError
+from ..types import Frame, Trajectory
+
+
+class Sequence(ABC):
+    """A monocular sequence. Frames are read from disk one at a time, never all at once.
+
+    Subclasses set ``name``, ``camera``, ``timestamps`` ((N,) float64 seconds, non-decreasing),
+    ``ground_truth`` (a :class:`Trajectory` or None) and implement :meth:`_read_image`.
+    """
+
+    name: str
+    camera: Camera
+    timestamps: np.ndarray
+    ground_truth: Trajectory | None = None
+    family: str = "folder"  # "TUM", "KITTI", "folder", "video": picks the output formats
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+    @abstractmethod
+    def _read_image(self, index: int) -> np.ndarray:
+        """The raw image of frame ``index`` (gray or colour), or raise DatasetError."""
+
+    def frame(self, index: int) -> Frame:
+        """Frame ``index`` as (H, W) uint8 gray, checked against the camera's size."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"frame {index} out of range 0..{len(self) - 1} in {self.name}")
+        image = to_gray(self._read_image(index), f"{self.name} frame {index}")
+        h, w = image.shape
+        if (w, h) != (self.camera.width, self.camera.height):
+            raise DatasetError(
+                f"{self.name} frame {index}: image is {w}x{h}, camera expects "
+                f"{self.camera.width}x{self.camera.height}"
+            )
+        return Frame(index=index, timestamp=float(self.timestamps[index]), image=image)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(len(self)):
+            yield self.frame(i)
+
+    def __repr__(self) -> str:
+        gt = "with" if self.ground_truth is not None else "without"
+        return f"<{type(self).__name__} {self.name}: {len(self)} frames, {gt} ground truth>"
+
+
+def to_gray(image: np.ndarray, what: str) -> np.ndarray:
+    """Any decoded image (gray, BGR, BGRA; 8 or 16 bit) -> (H, W) uint8 gray."""
+    if image is None:
+        raise DatasetError(f"{what}: image could not be decoded")
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    if image.dtype != np.uint8:
+        raise DatasetError(f"{what}: expected an 8-bit image, got {image.dtype}")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        image = cv2.cvtColor(image, code)
+    if image.ndim != 2:
+        raise DatasetError(f"{what}: expected a 2-D image, got shape {image.shape}")
+    return np.ascontiguousarray(image)
+
+
+def read_image_file(path: Path) -> np.ndarray:
+    """Decode one image file (unchanged depth/channels) or raise DatasetError naming it."""
+    if not path.is_file():
+        raise DatasetError(f"image {path} not found")
+    data = np.fromfile(str(path), dtype=np.uint8)
+    if data.size == 0:
+        raise DatasetError(f"image {path} is empty (0 bytes)")
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DatasetError(f"image {path} does not decode as an image")
+    return image

@@ -1,0 +1,49 @@
+"""One exception family for everything pyvslam reports to a user.
+
+Every message says what was expected and where (file, line, sequence), so the command line can
+print it as a single line and exit 1. Expected per-frame failures (tracking lost, too few
+matches) are *not* exceptions: they are counted states (see :class:`pyvslam.types.TrackState`).
+"""
+
+from __future__ import annotations
+
+
+class PyVslamError(Exception):
+    """Base class of every error pyvslam raises on purpose."""
+
+
+class ConfigError(PyVslamError):
+    """A configuration key, value or command-line argument is wrong."""
+
+
+class DatasetError(PyVslamError):
+    """A sequence is missing, or one of its files is malformed."""
+
+
+class CameraError(DatasetError):
+    """A camera file is missing a field or holds an impossible value."""
+
+
+class DownloadError(DatasetError):
+    """A dataset archive could not be fetched, verified or extracted."""
+
+
+class EvaluationError(PyVslamError):
+    """Trajectories cannot be read, associated or aligned."""
+
+
+class FilterError(PyVslamError):
+    """A keypoint filter could not be built or returned something invalid."""
+
+
+class ModelError(FilterError):
+    """A detector model file is missing, corrupt or does not fit the filter."""
+
+
+class OutputError(PyVslamError):
+    """A results folder cannot be written, or is in use by another run."""
+
+
+def where(path: object, line: int | None = None) -> str:
+    """Format a location for an error message: ``path`` or ``path:line``."""
+    return f"{path}:{line}" if line is not None else f"{path}"
