@@ -32,6 +32,14 @@ class EvaluationError(PyVslamError):
     """Trajectories cannot be read, associated or aligned."""
 
 
+class TrajectoryFileError(DatasetError, EvaluationError):
+    """A trajectory file (TUM, KITTI, times.txt) is missing or malformed.
+
+    It is both a :class:`DatasetError` (ground truth of a sequence) and an
+    :class:`EvaluationError` (an estimate given to ``eval``), so either may catch it.
+    """
+
+
 class FilterError(PyVslamError):
     """A keypoint filter could not be built or returned something invalid."""
 
