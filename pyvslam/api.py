@@ -1,0 +1,332 @@
+"""``pyvslam.run``: one odometry run over a sequence, what the command line and tests call.
+
+The run is checked before any frame is processed (sequence, camera, filter, config, results
+folder), then frames flow through :class:`~pyvslam.odometry.VisualOdometry`. Whatever happens
+next (the end of the sequence, Ctrl-C, SIGTERM, an exception), the trajectory so far is written,
+and ``run.json`` says ``"partial": true`` unless every frame was processed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from . import config as cfg
+from .errors import DatasetError
+from .filters import KeypointFilter, make_filter
+from .types import Trajectory, TrackState
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_EVERY = 50  # frames between checkpoints of trajectory.tum and run.json
+
+
+@dataclass
+class RunResult:
+    """What a run produced.
+
+    Attributes:
+        sequence: the sequence's name.
+        filter: the filter's name ("none" without one).
+        trajectory: every posed frame (final estimates).
+        keyframes: keyframe poses.
+        frames: per-frame records (dicts as written to run.json).
+        counts: frames per tracking state, plus relocalizations/reinitializations.
+        ate: the evaluation (``pyvslam.evaluation.AteResult``) or None without ground truth.
+        out_dir: the results folder, or None when nothing was written.
+        partial: True when the run stopped before the last frame.
+        seconds: wall-clock seconds spent processing frames.
+    """
+
+    sequence: str
+    filter: str
+    trajectory: Trajectory
+    keyframes: Trajectory
+    frames: list[dict[str, Any]]
+    counts: dict[str, int]
+    ate: Any = None
+    out_dir: Path | None = None
+    partial: bool = False
+    seconds: float = 0.0
+    breaks: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def fps(self) -> float:
+        return len(self.frames) / self.seconds if self.seconds > 0 else 0.0
+
+    @property
+    def n_posed(self) -> int:
+        return len(self.trajectory)
+
+    def summary(self) -> str:
+        """One line: frames posed, speed, ATE when known."""
+        text = (
+            f"{self.sequence} [{self.filter}]: {self.n_posed}/{len(self.frames)} frames posed, "
+            f"{len(self.keyframes)} keyframes, {self.fps:.1f} frames/s"
+        )
+        if self.counts.get("reinitializations"):
+            text += f", {self.counts['reinitializations']} reinitializations"
+        if self.ate is not None:
+            text += f", ATE RMSE {self.ate.rmse:.3f} (Sim3)"
+        if self.partial:
+            text += " (partial)"
+        return text
+
+
+def resolve_config(config: Any) -> cfg.VOConfig:
+    """A VOConfig from None, a VOConfig, a dict of overrides, or a YAML file path."""
+    if config is None:
+        return cfg.VOConfig()
+    if isinstance(config, cfg.VOConfig):
+        return config
+    if isinstance(config, (str, Path)):
+        return cfg.override(cfg.VOConfig(), cfg.load_yaml(config))
+    if isinstance(config, dict):
+        return cfg.override(cfg.VOConfig(), config)
+    raise cfg.ConfigError(f"config must be a VOConfig, a dict or a YAML path, got {type(config)}")
+
+
+def _filter_name(spec: str | None, flt: KeypointFilter | None) -> str:
+    if flt is None:
+        return "none"
+    return str(getattr(flt, "name", spec))
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM into KeyboardInterrupt while a run is going, so it ends the same clean way."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _frame_record(res: Any) -> dict[str, Any]:
+    return {
+        "index": res.index,
+        "timestamp": res.timestamp,
+        "state": TrackState(res.state).name,
+        "keypoints": res.n_keypoints,
+        "kept": res.n_kept,
+        "matches": res.n_matches,
+        "inliers": res.n_inliers,
+        "map_points": res.n_map_points,
+        "keyframe": bool(res.is_keyframe),
+        "timings_ms": {k: round(float(v), 3) for k, v in res.timings_ms.items()},
+        "filter_stats": res.filter_stats,
+    }
+
+
+def _skipped_record(index: int, timestamp: float, error: str) -> dict[str, Any]:
+    return {"index": index, "timestamp": timestamp, "state": TrackState.SKIPPED.name,
+            "keypoints": 0, "kept": 0, "matches": 0, "inliers": 0, "map_points": 0,
+            "keyframe": False, "timings_ms": {}, "filter_stats": None, "error": error}
+
+
+def run(
+    seq: str | None = None,
+    *,
+    data_root: str | Path | None = None,
+    images: str | Path | None = None,
+    video: str | Path | None = None,
+    camera: str | Path | None = None,
+    filter: str | KeypointFilter | None = "none",
+    filter_args: dict[str, str] | None = None,
+    config: Any = None,
+    seed: int = 0,
+    out: str | Path | None = None,
+    write: bool = True,
+    overwrite: bool = False,
+    evaluate: bool = True,
+    max_frames: int | None = None,
+    progress: bool = False,
+) -> RunResult:
+    """Run the monocular odometry over one sequence.
+
+    Args:
+        seq: a sequence name (``KITTI/07``, ``TUM/fre1_room``); None with no ``images`` or
+            ``video`` runs the demo clip shipped in ``data/``.
+        data_root: where datasets live (else ``PYVSLAM_DATA``, else ``./data``).
+        images, video, camera: an image folder or a video file, with its camera file.
+        filter: ``none``, ``ggcm``, ``yolo``, ``module:Class``, or a filter object.
+        filter_args: ``key=value`` strings for the filter (``{"classes": "6"}``).
+        config: a VOConfig, a dict of overrides or a YAML file.
+        seed: the run's seed; the same seed gives the same trajectory bit for bit.
+        out: the results folder (default ``results/<seq>/<filter>/<time>/``).
+        write: write the results folder at all (False for quick experiments).
+        overwrite: allow a folder that already holds a finished run.
+        evaluate: compute the ATE when the sequence has ground truth.
+        max_frames: stop after this many frames (the run is then not partial).
+        progress: show a progress bar.
+    Returns:
+        A :class:`RunResult`.
+    """
+    from .datasets import open_sequence
+    from .odometry import VisualOdometry
+    from .results import claim, default_out_dir
+
+    vo_config = resolve_config(config)
+    sequence = open_sequence(seq, data_root=data_root, images=images, video=video, camera=camera)
+    if isinstance(filter, str) or filter is None:
+        flt = make_filter(filter, filter_args)
+    else:
+        flt = filter
+    fname = _filter_name(filter if isinstance(filter, str) else None, flt)
+    folder = None
+    if write:
+        path = Path(out) if out is not None else default_out_dir(sequence.name, fname)
+        folder = claim(path, overwrite=overwrite)
+    n_total = len(sequence) if max_frames is None else min(len(sequence), max_frames)
+    cv2.setRNGSeed(seed)
+    vo = VisualOdometry(sequence.camera, vo_config, keypoint_filter=flt, seed=seed)
+    state = _RunState(sequence=sequence, filter_name=fname, vo=vo, config=vo_config, seed=seed,
+                      folder=folder, n_total=n_total, evaluate=evaluate)
+    try:
+        with _sigterm_as_interrupt():
+            state.process_all(progress)
+        return state.finish(partial=False)
+    except BaseException:
+        # Interrupted or failed: keep what was computed, marked partial, then re-raise.
+        try:
+            state.finish(partial=True)
+        except Exception:  # the original error matters more than a failure to save
+            log.exception("could not write the partial results")
+        raise
+    finally:
+        if folder is not None:
+            folder.release()
+
+
+class _RunState:
+    """The loop over frames and the writing of results, kept out of :func:`run`'s signature."""
+
+    def __init__(self, *, sequence: Any, filter_name: str, vo: Any, config: cfg.VOConfig,
+                 seed: int, folder: Any, n_total: int, evaluate: bool) -> None:
+        self.sequence, self.filter_name, self.vo = sequence, filter_name, vo
+        self.config, self.seed, self.folder = config, seed, folder
+        self.n_total, self.do_evaluate = n_total, evaluate
+        self.records: list[dict[str, Any]] = []
+        self.seconds = 0.0
+        self.result: RunResult | None = None
+
+    def process_all(self, progress: bool) -> None:
+        from tqdm import tqdm
+
+        bar = tqdm(total=self.n_total, disable=not progress, unit="frame", dynamic_ncols=True,
+                   desc=self.sequence.name)
+        start = time.perf_counter()
+        try:
+            for index in range(self.n_total):
+                self._process_one(index)
+                self.seconds = time.perf_counter() - start
+                last = self.records[-1]
+                bar.set_postfix(fps=f"{len(self.records) / max(self.seconds, 1e-9):.1f}",
+                                state=last["state"], map=last["map_points"], refresh=False)
+                bar.update(1)
+                if self.folder is not None and (index + 1) % CHECKPOINT_EVERY == 0:
+                    self.write(partial=True, with_eval=False)
+        finally:
+            bar.close()
+
+    def _process_one(self, index: int) -> None:
+        try:
+            frame = self.sequence.frame(index)
+        except DatasetError as exc:
+            # A corrupt or missing image is counted and skipped, not fatal.
+            log.warning("skipping frame %d: %s", index, exc)
+            ts = float(self.sequence.timestamps[index])
+            self.records.append(_skipped_record(index, ts, str(exc)))
+            return
+        self.records.append(_frame_record(self.vo.process(frame)))
+
+    def counts(self) -> dict[str, int]:
+        out = {state.name: 0 for state in TrackState}
+        for rec in self.records:
+            out[rec["state"]] += 1
+        vo_counts = getattr(self.vo, "counts", {}) or {}
+        for key in ("relocalizations", "reinitializations"):
+            out[key] = int(vo_counts.get(key, 0))
+        return out
+
+    def finish(self, partial: bool) -> RunResult:
+        if self.result is not None and not partial:
+            return self.result
+        traj, kfs = self.vo.trajectory(), self.vo.keyframe_trajectory()
+        ate = None
+        gt = getattr(self.sequence, "ground_truth", None)
+        if self.do_evaluate and gt is not None and len(traj) >= 3:
+            ate = self._evaluate(traj, gt)
+        self.result = RunResult(
+            sequence=self.sequence.name, filter=self.filter_name, trajectory=traj,
+            keyframes=kfs, frames=self.records, counts=self.counts(), ate=ate,
+            out_dir=self.folder.path if self.folder is not None else None, partial=partial,
+            seconds=self.seconds, breaks=list(getattr(self.vo, "breaks", [])),
+        )
+        if self.folder is not None:
+            self.write(partial=partial, with_eval=True)
+        return self.result
+
+    def _evaluate(self, traj: Trajectory, gt: Trajectory) -> Any:
+        from .errors import EvaluationError
+        from .evaluation import evaluate
+
+        try:
+            return evaluate(traj, gt, align="sim3")
+        except EvaluationError as exc:
+            log.warning("no evaluation: %s", exc)
+            return None
+
+    def write(self, partial: bool, with_eval: bool) -> None:
+        """Write every output file of the run (atomically), as far as it got."""
+        from . import io
+        from .results import versions
+
+        f = self.folder
+        traj = self.vo.trajectory()
+        io.write_tum(f.file("trajectory.tum"), traj)
+        if getattr(self.sequence, "family", "") == "KITTI":
+            io.write_kitti(f.file("trajectory.kitti"), traj)
+        io.write_tum(f.file("keyframes.tum"), self.vo.keyframe_trajectory())
+        io.write_ply(f.file("map.ply"), np.asarray(self.vo.map_points(), dtype=np.float64))
+        result = self.result if with_eval else None
+        ate = result.ate if result is not None else None
+        if ate is not None:
+            from .evaluation.plots import save_plots
+
+            io.write_json(f.file("ate.json"), ate.as_dict())
+            save_plots(ate, f.path, title=f"{self.sequence.name} [{self.filter_name}]")
+        io.write_json(f.file("run.json"), {
+            "sequence": self.sequence.name,
+            "filter": self.filter_name,
+            "seed": self.seed,
+            "partial": partial,
+            "frames_total": len(self.sequence),
+            "frames_processed": len(self.records),
+            "frames_posed": len(traj),
+            "seconds": round(self.seconds, 3),
+            "fps": round(len(self.records) / self.seconds, 3) if self.seconds > 0 else 0.0,
+            "counts": self.counts(),
+            "breaks": list(getattr(self.vo, "breaks", [])),
+            "ate": ate.as_dict() if ate is not None else None,
+            "config": cfg.to_dict(self.config),
+            "versions": versions(),
+            "frames": self.records,
+        })
