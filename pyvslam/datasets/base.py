@@ -85,3 +85,59 @@ def read_image_file(path: Path) -> np.ndarray:
     if image is None:
         raise DatasetError(f"image {path} does not decode as an image")
     return image
+
+
+def read_number_rows(path: Path, min_cols: int, what: str) -> list[tuple[int, list[str]]]:
+    """The non-comment rows of a whitespace-separated text file, each with its 1-based line number.
+
+    Args:
+        path: the text file ('#' starts a comment line; blank lines are skipped).
+        min_cols: rows with fewer fields are rejected.
+        what: what the file holds, for messages ("timestamps", "poses").
+
+    Returns:
+        [(line_number, fields)], at least one row.
+
+    Raises:
+        DatasetError: the file is missing, holds no rows, or a row is too short.
+    """
+    if not path.is_file():
+        raise DatasetError(f"{what} file {path} not found")
+    rows = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for lineno, line in enumerate(f, start=1):
+            text = line.strip()
+            if not text or text.startswith("#"):
+                continue
+            fields = text.replace(",", " ").split()
+            if len(fields) < min_cols:
+                raise DatasetError(
+                    f"{path}:{lineno}: expected at least {min_cols} fields ({what}), "
+                    f"got {len(fields)}: {text[:60]!r}"
+                )
+            rows.append((lineno, fields))
+    if not rows:
+        raise DatasetError(f"{path}: no {what} found (the file is empty or all comments)")
+    return rows
+
+
+def parse_floats(path: Path, lineno: int, fields: list[str]) -> np.ndarray:
+    """Fields of one row as float64, rejecting non-numbers and NaN/inf with file:line."""
+    try:
+        values = np.array([float(x) for x in fields], dtype=np.float64)
+    except ValueError:
+        raise DatasetError(f"{path}:{lineno}: expected numbers, got {' '.join(fields)[:60]!r}") from None
+    if not np.all(np.isfinite(values)):
+        raise DatasetError(f"{path}:{lineno}: NaN or infinite value in {' '.join(fields)[:60]!r}")
+    return values
+
+
+def check_timestamps(path: Path, linenos: list[int], timestamps: np.ndarray) -> None:
+    """Raise DatasetError naming the first line whose timestamp goes backwards."""
+    back = np.flatnonzero(np.diff(timestamps) < 0)
+    if len(back):
+        i = int(back[0]) + 1
+        raise DatasetError(
+            f"{path}:{linenos[i]}: timestamp {timestamps[i]:.6f} goes backwards "
+            f"(previous {timestamps[i - 1]:.6f})"
+        )

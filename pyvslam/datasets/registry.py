@@ -1,0 +1,134 @@
+"""Sequence names, their aliases, where they live under a data root, and where to fetch them.
+
+A sequence is named ``FAMILY/NAME``. The canonical spellings are ``TUM/fr1_room`` (also accepted:
+``TUM/fre1_room``, ``TUM/freiburg1_room``, ``TUM/rgbd_dataset_freiburg1_room``), ``KITTI/07``
+(also ``KITTI/7``) and ``demo``. A data root holds the official layouts::
+
+    <root>/TUM/rgbd_dataset_freiburg1_room/rgb.txt
+    <root>/KITTI/sequences/07/image_0/, <root>/KITTI/poses/07.txt
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from ..errors import DatasetError
+
+TUM_SEQUENCES: dict[int, tuple[str, ...]] = {
+    1: ("360", "desk", "desk2", "floor", "plant", "room", "rpy", "teddy", "xyz"),
+    2: (
+        "360_hemisphere", "360_kidnap", "coke", "desk", "desk_with_person", "dishes",
+        "flowerbouquet", "flowerbouquet_brownbackground", "large_no_loop", "large_with_loop",
+        "metallic_sphere", "metallic_sphere2", "pioneer_360", "pioneer_slam", "pioneer_slam2",
+        "pioneer_slam3", "rpy", "xyz",
+    ),
+    3: (
+        "cabinet", "large_cabinet", "long_office_household", "nostructure_notexture_far",
+        "nostructure_notexture_near_withloop", "nostructure_texture_far",
+        "nostructure_texture_near_withloop", "sitting_halfsphere", "sitting_rpy",
+        "sitting_static", "sitting_xyz", "structure_notexture_far", "structure_notexture_near",
+        "structure_texture_far", "structure_texture_near", "teddy", "walking_halfsphere",
+        "walking_rpy", "walking_static", "walking_xyz",
+    ),
+}  # fmt: skip
+
+KITTI_SEQUENCES = tuple(f"{i:02d}" for i in range(22))
+KITTI_WITH_GROUND_TRUTH = tuple(f"{i:02d}" for i in range(11))
+DEMO_NAME = "demo"
+
+TUM_BASE_URL = "https://cvg.cit.tum.de/rgbd/dataset"
+
+# sha256 of official archives, keyed by canonical name. Empty until someone records a digest
+# measured on a real download; download() checks against it whenever an entry exists.
+KNOWN_SHA256: dict[str, str] = {}
+
+# "fre1" must be tried before "fr1", and the optional "rgbd_dataset_" prefix before both.
+_TUM_ALIAS = re.compile(r"^(?:rgbd_dataset_)?(?:freiburg|fre|fr)([123])_(.+)$", re.IGNORECASE)
+
+
+def canonical_name(name: str) -> str:
+    """The one spelling of a sequence name: ``TUM/fr1_room``, ``KITTI/07`` or ``demo``.
+
+    TUM names that are not registered but follow the alias rules (``TUM/fr3_foo_sparse``) come
+    back in canonical form too; any other ``TUM/<folder>`` is kept as the folder name.
+
+    Raises:
+        DatasetError: the family is unknown or a KITTI number is outside 00..21.
+    """
+    text = name.strip().strip("/")
+    if text.lower() in (DEMO_NAME, "demo/kitti07"):
+        return DEMO_NAME
+    family, _, rest = text.partition("/")
+    if not rest:
+        raise DatasetError(
+            f"sequence name {name!r} is not FAMILY/NAME; expected e.g. TUM/fr1_room, KITTI/07 "
+            "or demo (see `python -m pyvslam datasets --all`)"
+        )
+    if family.upper() == "TUM":
+        match = _TUM_ALIAS.match(rest)
+        if match:
+            return f"TUM/fr{match.group(1)}_{match.group(2)}"
+        return f"TUM/{rest}"
+    if family.upper() == "KITTI":
+        if rest.isdigit() and f"{int(rest):02d}" in KITTI_SEQUENCES:
+            return f"KITTI/{int(rest):02d}"
+        raise DatasetError(f"KITTI sequence {rest!r} is not one of 00..21 (in {name!r})")
+    raise DatasetError(f"unknown dataset family {family!r} in {name!r}; expected TUM, KITTI or demo")
+
+
+def list_registered() -> list[str]:
+    """Every registered canonical name: TUM fr1/fr2/fr3, KITTI 00..21, then ``demo``."""
+    names = [f"TUM/fr{n}_{seq}" for n, seqs in TUM_SEQUENCES.items() for seq in seqs]
+    names += [f"KITTI/{seq}" for seq in KITTI_SEQUENCES]
+    return names + [DEMO_NAME]
+
+
+def is_registered(name: str) -> bool:
+    return canonical_name(name) in set(list_registered())
+
+
+def tum_folder_name(name: str) -> str:
+    """``TUM/fr1_room`` -> ``rgbd_dataset_freiburg1_room`` (other folders are kept as named)."""
+    rest = canonical_name(name).partition("/")[2]
+    match = _TUM_ALIAS.match(rest)
+    if match:
+        return f"rgbd_dataset_freiburg{match.group(1)}_{match.group(2)}"
+    return rest
+
+
+def tum_name_from_folder(folder: str) -> str:
+    """``rgbd_dataset_freiburg3_long_office_household_sparse`` -> ``TUM/fr3_long_office_household_sparse``."""
+    return canonical_name(f"TUM/{folder}")
+
+
+def tum_archive_url(name: str, base_url: str | None = None) -> str:
+    """The official archive of a TUM sequence; ``base_url`` replaces the host part for a mirror."""
+    folder = tum_folder_name(name)
+    match = _TUM_ALIAS.match(folder)
+    if not match:
+        raise DatasetError(f"{name!r} is not a TUM RGB-D freiburg1/2/3 sequence; cannot download it")
+    base = (base_url or TUM_BASE_URL).rstrip("/")
+    return f"{base}/freiburg{match.group(1)}/{folder}.tgz"
+
+
+def sequence_path(name: str, data_root: Path) -> Path:
+    """The folder a sequence lives in under ``data_root`` (whether or not it exists)."""
+    canon = canonical_name(name)
+    if canon == DEMO_NAME:
+        return demo_path()
+    family, _, rest = canon.partition("/")
+    if family == "TUM":
+        return data_root / "TUM" / tum_folder_name(canon)
+    return data_root / "KITTI" / "sequences" / rest
+
+
+def demo_path() -> Path:
+    """The demo clip shipped beside the package: ``<repo>/data/demo/kitti07``."""
+    import pyvslam
+
+    return Path(pyvslam.__file__).resolve().parents[1] / "data" / "demo" / "kitti07"
+
+
+def download_command(name: str) -> str:
+    return f"python -m pyvslam download {name}"
