@@ -194,8 +194,16 @@ def read_tum(source: Source) -> Trajectory:
     return Trajectory(np.array(times, dtype=np.float64), poses_from_tq(data[:, :3], data[:, 3:]))
 
 
+def _check_finite(path: str | os.PathLike, traj: Trajectory) -> None:
+    """ValueError naming the first pose with NaN/inf: such a file would not read back."""
+    bad = np.flatnonzero(~np.isfinite(traj.T_world_cam).all(axis=(1, 2)))
+    if len(bad):
+        raise ValueError(f"cannot write {path}: pose {bad[0]} (of {len(traj)}) has NaN or inf")
+
+
 def write_tum(path: str | os.PathLike, traj: Trajectory) -> None:
     """Write ``traj`` as a TUM file (readable by ``evo_ape tum``); atomic."""
+    _check_finite(path, traj)
     positions, quats = tq_from_poses(traj.T_world_cam)
     with atomic_write(path) as handle:
         for t, p, q in zip(traj.timestamps, positions, quats):
@@ -259,6 +267,7 @@ def read_kitti(source: Source, timestamps: np.ndarray | None = None) -> Trajecto
 
 def write_kitti(path: str | os.PathLike, traj: Trajectory) -> None:
     """Write ``traj`` as a KITTI pose file (timestamps are not written); atomic."""
+    _check_finite(path, traj)
     with atomic_write(path) as handle:
         for T in traj.T_world_cam:
             handle.write(" ".join(f"{v:.12e}" for v in T[:3, :].ravel()) + "\n")
