@@ -1,0 +1,89 @@
+"""GgcmFilter: drop the keypoints whose own patch falls in chosen GGCM-E classes (the direct filter).
+
+The paper found dropping class 6 (the most textured patches, GGCM-E = 16 for l = 16) best on
+KITTI 07; any set of classes can be chosen. The filter is a plain object with ``name`` and
+``keep``: it fits pyvslam's structural hook without importing it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+
+import numpy as np
+
+from .ggcm import GgcmError, check_params, class_count, ggcm_classes, ggcm_e_at
+
+log = logging.getLogger(__name__)
+
+ARG_KEYS = ("classes", "l", "th", "n")
+
+
+class GgcmFilter:
+    """Drops keypoints whose n x n patch has a GGCM-E class in ``classes``.
+
+    Args:
+        classes: the classes to drop, a subset of 1..C (C = 6 for l = 16).
+        l: regions per patch (a perfect square).
+        th: energy threshold of a textured region.
+        n: patch side in pixels.
+    """
+
+    name = "ggcm"
+
+    def __init__(self, classes: Iterable[int] = (6,), l: int = 16, th: float = 0.25, n: int = 33):  # noqa: E741
+        check_params(n, l, th)
+        self.l, self.th, self.n = int(l), float(th), int(n)
+        top = class_count(self.l)
+        self.classes = tuple(sorted({int(c) for c in classes}))
+        bad = [c for c in self.classes if not 1 <= c <= top]
+        if bad or not self.classes:
+            raise GgcmError(f"classes must be a non-empty subset of 1..{top} for l={l}, got {classes!r}")
+        self._last = {"class_counts": [0] * (top + 1), "dropped": 0}
+
+    @classmethod
+    def from_args(cls, args: dict[str, str]) -> GgcmFilter:
+        """Build from command-line strings: ``classes=6`` | ``5,6`` | ``all``, ``l=16``, ``th=0.25``, ``n=33``."""
+        unknown = sorted(set(args) - set(ARG_KEYS))
+        if unknown:
+            raise GgcmError(f"ggcm filter: unknown argument(s) {unknown}; allowed: {', '.join(ARG_KEYS)}")
+        try:
+            l = int(args.get("l", "16"))  # noqa: E741
+            th = float(args.get("th", "0.25"))
+            n = int(args.get("n", "33"))
+        except ValueError as exc:
+            raise GgcmError(f"ggcm filter: l and n must be integers and th a number ({exc})") from None
+        spec = str(args.get("classes", "6")).strip()
+        if spec.lower() == "all":
+            return cls(range(1, class_count(l) + 1), l=l, th=th, n=n)
+        try:
+            classes = [int(c) for c in spec.split(",") if c.strip()]
+        except ValueError:
+            raise GgcmError(f"ggcm filter: classes must be like 6, 5,6 or all, got {spec!r}") from None
+        return cls(classes, l=l, th=th, n=n)
+
+    def classify(self, image: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
+        """(N,) int64 GGCM-E class of each keypoint's patch (0 = no texture)."""
+        return ggcm_classes(ggcm_e_at(image, points_xy, self.n, self.l, self.th), self.l)
+
+    def keep(self, image: np.ndarray, points_xy: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+        """(N,) bool, False for keypoints whose class is one of ``classes``; inputs are not modified.
+
+        Args:
+            image: (H, W) uint8 gray (BGR is converted).
+            points_xy: (N, 2) float32 pixels.
+            sizes: (N,) keypoint diameters in pixels (unused: the patch size is fixed, as in the paper).
+        """
+        cls = self.classify(image, points_xy)
+        drop = np.isin(cls, self.classes)
+        counts = np.bincount(cls, minlength=class_count(self.l) + 1)
+        self._last = {"class_counts": [int(c) for c in counts], "dropped": int(drop.sum())}
+        log.debug("ggcm filter: classes %s, dropped %d", self._last["class_counts"], self._last["dropped"])
+        return ~drop
+
+    def stats(self) -> dict:
+        """The last frame's ``{"class_counts": [count of class 0, 1, ..., C], "dropped": int}``."""
+        return {"class_counts": list(self._last["class_counts"]), "dropped": self._last["dropped"]}
+
+    def __repr__(self) -> str:
+        return f"GgcmFilter(classes={self.classes}, l={self.l}, th={self.th}, n={self.n})"
