@@ -10,10 +10,13 @@ A sequence is named ``FAMILY/NAME``. The canonical spellings are ``TUM/fr1_room`
 
 from __future__ import annotations
 
+import os
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import DatasetError
+from .base import read_number_rows
 
 TUM_SEQUENCES: dict[int, tuple[str, ...]] = {
     1: ("360", "desk", "desk2", "floor", "plant", "room", "rpy", "teddy", "xyz"),
@@ -132,3 +135,82 @@ def demo_path() -> Path:
 
 def download_command(name: str) -> str:
     return f"python -m pyvslam download {name}"
+
+
+@dataclass(frozen=True)
+class SequenceInfo:
+    """One line of ``python -m pyvslam datasets``.
+
+    Attributes:
+        name: canonical name.
+        path: the folder looked in.
+        exists: whether the sequence is there (rgb.txt / image_0 present).
+        registered: False for TUM folders found on disk under an unregistered name.
+        frames: number of frames (from rgb.txt / times.txt), None when absent or unreadable.
+        megabytes: size on disk in MB (10^6 bytes), None when absent.
+        problem: why frames could not be counted, else "".
+    """
+
+    name: str
+    path: Path
+    exists: bool
+    registered: bool = True
+    frames: int | None = None
+    megabytes: float | None = None
+    problem: str = ""
+
+
+def scan(data_root: Path) -> list[SequenceInfo]:
+    """Every registered sequence, plus unregistered TUM folders found under ``data_root``."""
+    infos = [_describe(name, sequence_path(name, data_root), True) for name in list_registered()]
+    known = {info.path.name for info in infos if info.name.startswith("TUM/")}
+    tum_dir = data_root / "TUM"
+    if tum_dir.is_dir():
+        for folder in sorted(tum_dir.iterdir()):
+            if folder.is_dir() and not folder.name.startswith(".") and folder.name not in known:
+                if (folder / "rgb.txt").is_file():
+                    infos.append(_describe(tum_name_from_folder(folder.name), folder, False))
+    return infos
+
+
+def _describe(name: str, folder: Path, registered: bool) -> SequenceInfo:
+    """Count frames and bytes without decoding a single image."""
+    index = folder / ("rgb.txt" if name.startswith("TUM/") else "times.txt")
+    present = (folder / "image_0").is_dir() if name.startswith("KITTI/") else index.is_file()
+    if name == DEMO_NAME:
+        index, present = folder / "times.txt", folder.is_dir()
+    if not present:
+        return SequenceInfo(name, folder, exists=False, registered=registered)
+    frames, problem = None, ""
+    try:
+        frames = len(read_number_rows(index, 1, "rows"))
+    except DatasetError as exc:
+        problem = str(exc)
+    files = [Path(d) / f for d, _, fs in os.walk(folder) for f in fs]
+    if name.startswith("KITTI/"):
+        files.append(folder.parents[1] / "poses" / f"{folder.name}.txt")
+    size = sum(f.stat().st_size for f in files if f.is_file())
+    return SequenceInfo(name, folder, True, registered, frames, size / 1e6, problem)
+
+
+def format_listing(infos: list[SequenceInfo], data_root: Path, show_all: bool = False) -> str:
+    """The text of ``python -m pyvslam datasets``: present sequences first, then the absent."""
+    present = [i for i in infos if i.exists]
+    absent = [i for i in infos if not i.exists]
+    lines = [f"data root: {data_root}", f"present ({len(present)}):"]
+    width = max([len(i.name) + 24 * (not i.registered) for i in present], default=0)
+    for i in present:
+        frames = f"{i.frames:6d} frames" if i.frames is not None else "     ? frames"
+        label = i.name + ("" if i.registered else " (unregistered folder)")
+        note = f"  [{i.problem}]" if i.problem else ""
+        lines.append(f"  {label:{width}s} {frames} {i.megabytes:9.1f} MB  {i.path}{note}")
+    families = sorted({i.name.partition("/")[0] for i in absent})
+    counts = ", ".join(f"{f} {sum(i.name.startswith(f + '/') for i in absent)}" for f in families)
+    lines.append(f"registered but absent: {counts or 'none'} (fetch one with "
+                 f"`{download_command('NAME')}`" + ("" if show_all else "; --all lists them") + ")")
+    if show_all:
+        for family in families:
+            names = [i.name for i in absent if i.name.startswith(family + "/")]
+            lines.append(f"  {family}:")
+            lines += [f"    {n}" for n in names]
+    return "\n".join(lines)
