@@ -1,0 +1,101 @@
+"""The YOLO subcommands of ``python -m semantic_filter``: dataset, train, val, export.
+
+Each only parses its arguments and calls a public function of :mod:`semantic_filter.yolo_dataset`
+or :mod:`semantic_filter.yolo_train` (the latter needs the optional ``train`` extra).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+#: Every clip in ../shared/data, the default sources of the training set.
+SHARED_CLIPS = (
+    "KITTI/07",
+    "KITTI/06",
+    "TUM/fr3_long_office_household_sparse",
+    "TUM/fr2_desk_sparse",
+)
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    from .yolo_dataset import export_dataset
+
+    summary = export_dataset(
+        args.seq or list(SHARED_CLIPS), args.out, data_root=args.data_root, synth=args.synth,
+        l=args.l, th=args.th, n=args.n, every=args.every, grouping=args.grouping,
+        val_fraction=args.val_fraction, seed=args.seed, n_features=args.n_features,
+    )
+    print(json.dumps({"frames": summary.frames, "boxes": summary.boxes}))
+    print(f"wrote {summary.root / 'data.yaml'}")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from .yolo_train import format_table, train, ClassMetrics
+
+    result = train(args.data, model=args.model, epochs=args.epochs, imgsz=args.imgsz,
+                   device=args.device, out=args.out, batch=args.batch, seed=args.seed)
+    print(format_table([ClassMetrics(**r) for r in result["metrics"]]))
+    print(f"weights: {result['weights']}")
+    return 0
+
+
+def _val(args: argparse.Namespace) -> int:
+    from .yolo_train import format_table, validate
+
+    print(format_table(validate(args.weights, args.data, imgsz=args.imgsz, device=args.device,
+                                out=args.out)))
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from .yolo_train import export_onnx
+
+    print(f"wrote {export_onnx(args.weights, args.out, imgsz=args.imgsz, opset=args.opset)}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``dataset``, ``train``, ``val`` and ``export`` to ``python -m semantic_filter``."""
+    p = subparsers.add_parser("dataset", help="semantic patches -> a YOLO detection dataset")
+    p.add_argument("--seq", nargs="+", help=f"sequence names (default: {' '.join(SHARED_CLIPS)})")
+    p.add_argument("--data-root", help="folder holding TUM/ and KITTI/")
+    p.add_argument("--synth", nargs="*", default=[], help="folders from `pyvslam synth --out`")
+    p.add_argument("--out", required=True, help="a new or empty dataset folder")
+    p.add_argument("--l", type=int, default=16, choices=(9, 16, 25), help="GGCM-E regions")
+    p.add_argument("--th", type=float, default=0.25, help="GGCM-E energy threshold")
+    p.add_argument("--n", type=int, default=33, help="patch (and box) side, pixels")
+    p.add_argument("--every", type=int, default=1, help="use every k-th frame")
+    p.add_argument("--n-features", type=int, default=2000, help="ORB features per frame")
+    p.add_argument("--grouping", choices=("eq11", "raw"), default="eq11",
+                   help="eq11: the paper's classes; raw: the l GGCM-E counts as classes")
+    p.add_argument("--val-fraction", type=float, default=0.2)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_dataset)
+
+    p = subparsers.add_parser("train", help="train YOLOv8 offline (needs the train extra)")
+    p.add_argument("--data", required=True, help="dataset folder or its data.yaml")
+    p.add_argument("--model", default="yolov8n.yaml", help="model yaml (built from scratch)")
+    p.add_argument("--epochs", type=int, default=50)
+    p.add_argument("--imgsz", type=int, default=320)
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--device", default="cpu", help="cpu or a CUDA index such as 0")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="results/yolo_train", help="run folder")
+    p.set_defaults(func=_train)
+
+    p = subparsers.add_parser("val", help="P/R/mAP@0.5 per class of trained weights")
+    p.add_argument("--weights", required=True)
+    p.add_argument("--data", required=True, help="the dataset's data.yaml")
+    p.add_argument("--imgsz", type=int, default=320)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", default="results/yolo_val")
+    p.set_defaults(func=_val)
+
+    p = subparsers.add_parser("export", help="trained weights -> ONNX with class metadata")
+    p.add_argument("--weights", required=True, help="best.pt from `train`")
+    p.add_argument("--imgsz", type=int, default=320)
+    p.add_argument("--opset", type=int, default=12)
+    p.add_argument("--out", required=True, help="the .onnx file to write")
+    p.set_defaults(func=_export)

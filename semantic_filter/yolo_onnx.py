@@ -1,0 +1,352 @@
+"""The YOLO semantic filter at run time: an exported YOLOv8 ONNX model under onnxruntime.
+
+This is the only module that imports onnxruntime; no torch or ultralytics is needed here.
+Pre- and post-processing follow ultralytics' own, so boxes agree with ``YOLO.predict``:
+
+1. letterbox: resize keeping the aspect ratio, pad with grey 114 to ``imgsz x imgsz``, centred;
+2. the network gives ``(1, 4 + C, N)``: per anchor ``cx, cy, w, h`` (letterboxed pixels) then
+   C class scores (already sigmoid-ed);
+3. keep anchors whose best score reaches ``conf``, class-wise NMS at ``iou``, undo the letterbox.
+
+Keypoints inside the boxes of the chosen classes are dropped (paper classes 1..C, where the
+YOLO id is the paper class minus one: GGCM-E class 0 is never a box).
+"""
+
+from __future__ import annotations
+
+import ast
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+# onnxruntime phones home unless told not to, and must be told before it is first imported.
+os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
+import onnxruntime as ort  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+#: The model shipped with the package (see data/models/MODEL_CARD.md).
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "ggcm_yolov8n_320.onnx"
+PAD_VALUE = 114  # ultralytics' letterbox grey
+MAX_WH = 7680  # ultralytics' class offset for class-wise NMS in one pass
+MAX_DET = 300
+
+
+class ModelLoadError(ValueError):
+    """The ONNX model is missing, corrupt, or does not fit what the filter was asked for."""
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Boxes found in one image, in that image's pixels.
+
+    Attributes:
+        xyxy: (M, 4) float32 ``x1, y1, x2, y2`` pixels, clipped to the image.
+        conf: (M,) float32 best class score.
+        cls: (M,) int64 YOLO class id 0..C-1 (paper class = id + 1).
+    """
+
+    xyxy: np.ndarray
+    conf: np.ndarray
+    cls: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.cls)
+
+
+def letterbox(image: np.ndarray, imgsz: int) -> tuple[np.ndarray, float, tuple[int, int]]:
+    """Resize keeping aspect and pad to a square, the way ultralytics' ``LetterBox`` does.
+
+    Args:
+        image: (H, W) uint8 gray or (H, W, 3) uint8 BGR.
+        imgsz: side of the square network input, pixels.
+
+    Returns:
+        (imgsz, imgsz, 3) uint8 BGR, the scale ``gain`` (input px per image px) and the
+        ``(left, top)`` padding in input pixels.
+    """
+    if image.ndim == 2:
+        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)  # training images were gray PNGs read as BGR
+    h, w = image.shape[:2]
+    gain = min(imgsz / h, imgsz / w)
+    new_w, new_h = int(round(w * gain)), int(round(h * gain))
+    dw, dh = (imgsz - new_w) / 2, (imgsz - new_h) / 2
+    if (new_w, new_h) != (w, h):
+        image = cv2.resize(image, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
+    # The -0.1/+0.1 split an odd padding the same way ultralytics does (one more pixel at the end).
+    top, bottom = int(round(dh - 0.1)), int(round(dh + 0.1))
+    left, right = int(round(dw - 0.1)), int(round(dw + 0.1))
+    out = cv2.copyMakeBorder(
+        image, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(PAD_VALUE,) * 3
+    )
+    return out, gain, (left, top)
+
+
+def to_blob(letterboxed: np.ndarray) -> np.ndarray:
+    """(S, S, 3) uint8 BGR -> (1, 3, S, S) float32 RGB in [0, 1], the network's input."""
+    rgb = letterboxed[:, :, ::-1].transpose(2, 0, 1)
+    return np.ascontiguousarray(rgb, dtype=np.float32)[None] / 255.0
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
+    """Greedy non-maximum suppression (as torchvision's ``nms``).
+
+    Args:
+        boxes: (M, 4) float ``x1, y1, x2, y2``.
+        scores: (M,) float.
+        iou: a box is suppressed when its IoU with a kept, higher-scoring box exceeds this.
+
+    Returns:
+        Indices of the kept boxes, highest score first.
+    """
+    order = np.argsort(-scores, kind="stable")
+    x1, y1, x2, y2 = (boxes[:, i] for i in range(4))
+    areas = (x2 - x1) * (y2 - y1)
+    keep: list[int] = []
+    while order.size:
+        i = order[0]
+        keep.append(int(i))
+        rest = order[1:]
+        iw = np.clip(np.minimum(x2[i], x2[rest]) - np.maximum(x1[i], x1[rest]), 0, None)
+        ih = np.clip(np.minimum(y2[i], y2[rest]) - np.maximum(y1[i], y1[rest]), 0, None)
+        inter = iw * ih
+        overlap = inter / (areas[i] + areas[rest] - inter + 1e-9)
+        order = rest[overlap <= iou]
+    return np.asarray(keep, dtype=np.int64)
+
+
+def decode(
+    output: np.ndarray,
+    gain: float,
+    pad: tuple[int, int],
+    shape: tuple[int, int],
+    conf: float = 0.25,
+    iou: float = 0.7,
+) -> Detections:
+    """Turn the raw ``(1, 4 + C, N)`` network output into boxes in image pixels.
+
+    Args:
+        output: (1, 4 + C, N) float32 raw model output.
+        gain, pad: from :func:`letterbox`.
+        shape: (H, W) of the original image, to clip to.
+        conf: minimum best-class score of a box.
+        iou: NMS overlap threshold (ultralytics' default 0.7).
+    """
+    pred = output[0].T  # (N, 4 + C)
+    scores = pred[:, 4:]
+    cls = scores.argmax(axis=1)
+    best = scores[np.arange(len(pred)), cls]
+    sel = best > conf  # ultralytics keeps scores strictly above the threshold
+    xywh, best, cls = pred[sel, :4], best[sel], cls[sel]
+    xyxy = np.concatenate([xywh[:, :2] - xywh[:, 2:] / 2, xywh[:, :2] + xywh[:, 2:] / 2], axis=1)
+    # One NMS for all classes: boxes of different classes are shifted apart so they never overlap.
+    kept = nms(xyxy + cls[:, None] * MAX_WH, best, iou)[:MAX_DET]
+    xyxy, best, cls = xyxy[kept], best[kept], cls[kept]
+    xyxy = (xyxy - np.array([pad[0], pad[1], pad[0], pad[1]], np.float32)) / gain
+    h, w = shape
+    xyxy[:, [0, 2]] = xyxy[:, [0, 2]].clip(0, w)
+    xyxy[:, [1, 3]] = xyxy[:, [1, 3]].clip(0, h)
+    return Detections(xyxy.astype(np.float32), best.astype(np.float32), cls.astype(np.int64))
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What a model file says about itself (ONNX ``metadata_props`` and its input shape)."""
+
+    path: Path
+    imgsz: int
+    names: dict[int, str]
+    meta: dict[str, str]
+
+    @property
+    def nc(self) -> int:
+        return len(self.names)
+
+
+def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
+    """Check the input is a static 1x3xSxS and the class count in the metadata fits the output."""
+    meta = dict(session.get_modelmeta().custom_metadata_map)
+    inp, out = session.get_inputs()[0], session.get_outputs()[0]
+    if len(inp.shape) != 4 or not all(isinstance(d, int) for d in inp.shape):
+        raise ModelLoadError(f"{path}: expected a static 1x3xSxS input, got {inp.shape}")
+    if inp.shape[:2] != [1, 3] or inp.shape[2] != inp.shape[3]:
+        raise ModelLoadError(f"{path}: expected a 1x3xSxS input, got {inp.shape}")
+    if "names" not in meta:
+        raise ModelLoadError(f"{path}: metadata has no 'names'; export it with semantic_filter export")
+    try:
+        names = {int(k): str(v) for k, v in ast.literal_eval(meta["names"]).items()}
+    except (ValueError, SyntaxError, AttributeError):
+        raise ModelLoadError(f"{path}: metadata 'names' is not a dict: {meta['names']!r}") from None
+    if "nc" in meta and int(meta["nc"]) != len(names):
+        raise ModelLoadError(f"{path}: metadata nc={meta['nc']} but {len(names)} names")
+    channels = out.shape[1] if len(out.shape) == 3 else None
+    if channels != 4 + len(names):
+        raise ModelLoadError(
+            f"{path}: output {out.shape} does not fit {len(names)} classes (expected (1, "
+            f"{4 + len(names)}, N))"
+        )
+    return ModelInfo(path=path, imgsz=int(inp.shape[2]), names=names, meta=meta)
+
+
+def load_model(path: str | Path, threads: int = 2) -> tuple[ort.InferenceSession, ModelInfo]:
+    """Open an ONNX detector on the CPU, or raise :class:`ModelLoadError` naming the file.
+
+    Args:
+        path: the ``.onnx`` file.
+        threads: onnxruntime intra-op threads.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ModelLoadError(
+            f"model {path} not found; pass model=PATH (an ONNX file from `python -m "
+            f"semantic_filter export`) or restore {DEFAULT_MODEL.name} in data/models/"
+        )
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    try:
+        session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own untyped errors for a bad file
+        raise ModelLoadError(f"{path}: not a loadable ONNX model ({exc})") from None
+    return session, _read_info(path, session)
+
+
+class Detector:
+    """An ONNX YOLOv8 detector: image in, :class:`Detections` out."""
+
+    def __init__(self, path: str | Path, threads: int = 2, conf: float = 0.25, iou: float = 0.7):
+        self.session, self.info = load_model(path, threads)
+        self.conf, self.iou = conf, iou
+        self._input = self.session.get_inputs()[0].name
+
+    def __call__(self, image: np.ndarray) -> Detections:
+        """Detect in one (H, W) gray or (H, W, 3) BGR uint8 image."""
+        boxed, gain, pad = letterbox(image, self.info.imgsz)
+        (output,) = self.session.run(None, {self._input: to_blob(boxed)})
+        return decode(output, gain, pad, image.shape[:2], self.conf, self.iou)
+
+
+def _parse_classes(text: str, nc: int) -> tuple[int, ...]:
+    """``"5,6"`` (paper classes, 1-based) -> YOLO ids ``(4, 5)``, each checked against nc."""
+    try:
+        paper = [int(t) for t in text.replace("+", ",").split(",") if t.strip()]
+    except ValueError:
+        raise ValueError(f"classes={text!r}: expected paper classes like 6 or 5,6") from None
+    bad = [c for c in paper if not 1 <= c <= nc]
+    if bad or not paper:
+        raise ValueError(f"classes={text!r}: each class must be in 1..{nc}")
+    return tuple(sorted({c - 1 for c in paper}))
+
+
+class YoloFilter:
+    """Drop keypoints inside YOLO boxes of the chosen GGCM-E classes (the keypoint-filter hook).
+
+    Args:
+        model: path of the ONNX model; defaults to the shipped one.
+        classes: paper classes (1..C) whose boxes drop keypoints; the paper's best filter
+            drops class 6 (its "six-class filter", Tables 3-4).
+        nc: the class count the model must have (its metadata is checked when it loads).
+        conf, iou: detection score threshold and NMS overlap.
+        imgsz: the network input side the model must have; ``None`` takes the model's.
+        threads: onnxruntime intra-op threads.
+        every: run the detector on every k-th new image and reuse its mask in between.
+    """
+
+    name = "yolo"
+
+    def __init__(
+        self,
+        model: str | Path | None = None,
+        classes: str | tuple[int, ...] = "6",
+        nc: int = 6,
+        conf: float = 0.25,
+        iou: float = 0.7,
+        imgsz: int | None = None,
+        threads: int = 2,
+        every: int = 1,
+    ) -> None:
+        path = Path(model) if model is not None else DEFAULT_MODEL
+        if every < 1:
+            raise ValueError(f"every={every}: expected an integer >= 1")
+        self.detector = Detector(path, threads=threads, conf=conf, iou=iou)
+        info = self.detector.info
+        if info.nc != nc:
+            raise ModelLoadError(f"{path}: model has {info.nc} classes {info.names}, expected {nc}")
+        if imgsz is not None and imgsz != info.imgsz:
+            raise ModelLoadError(f"{path}: model input is {info.imgsz} px, expected imgsz={imgsz}")
+        self.drop_ids = _parse_classes(classes, nc) if isinstance(classes, str) else tuple(classes)
+        self.every = every
+        self._calls = 0
+        self._last_image: np.ndarray | None = None
+        self._mask: np.ndarray | None = None
+        self._boxes: Detections | None = None
+        self._dropped = 0
+
+    @classmethod
+    def from_args(cls, args: dict[str, str]) -> YoloFilter:
+        """Build from ``--filter-arg key=value`` strings (keys: the constructor's arguments)."""
+        allowed = {"model", "classes", "nc", "conf", "iou", "imgsz", "threads", "every"}
+        unknown = sorted(set(args) - allowed)
+        if unknown:
+            raise ValueError(f"unknown yolo filter argument(s) {unknown}; allowed: {sorted(allowed)}")
+        kw: dict[str, object] = {k: args[k] for k in ("model", "classes") if k in args}
+        for key in ("nc", "imgsz", "threads", "every"):
+            if key in args:
+                kw[key] = int(args[key])
+        for key in ("conf", "iou"):
+            if key in args:
+                kw[key] = float(args[key])
+        return cls(**kw)  # type: ignore[arg-type]
+
+    def _update(self, image: np.ndarray) -> np.ndarray:
+        """The (H, W) uint8 mask of this image (0 inside dropped boxes), detecting if needed."""
+        # keep() and detection_mask() on the same frame must not run the network twice.
+        same = (
+            self._last_image is not None
+            and self._last_image.shape == image.shape
+            and np.array_equal(self._last_image, image)
+        )
+        if same and self._mask is not None:
+            return self._mask
+        reuse = self._mask is not None and self._calls % self.every != 0
+        self._calls += 1
+        self._last_image = image.copy()
+        if reuse and self._mask is not None and self._mask.shape == image.shape[:2]:
+            return self._mask
+        self._boxes = self.detector(image)
+        mask = np.full(image.shape[:2], 255, dtype=np.uint8)
+        for (x1, y1, x2, y2), c in zip(self._boxes.xyxy, self._boxes.cls):
+            if c in self.drop_ids:
+                mask[int(np.floor(y1)) : int(np.ceil(y2)), int(np.floor(x1)) : int(np.ceil(x2))] = 0
+        self._mask = mask
+        return mask
+
+    def detection_mask(self, image: np.ndarray) -> np.ndarray:
+        """(H, W) uint8: 0 inside boxes of the dropped classes, 255 elsewhere."""
+        return self._update(image).copy()
+
+    def keep(self, image: np.ndarray, points_xy: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+        """(N,) bool, False for keypoints (N, 2 pixels) inside a box of a dropped class."""
+        mask = self._update(image)
+        h, w = mask.shape
+        xy = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+        x = np.clip(np.floor(xy[:, 0]).astype(np.int64), 0, w - 1)
+        y = np.clip(np.floor(xy[:, 1]).astype(np.int64), 0, h - 1)
+        kept = mask[y, x] > 0
+        self._dropped = int((~kept).sum())
+        return kept
+
+    def stats(self) -> dict:
+        """The last frame: boxes found, keypoints dropped and boxes per class name."""
+        boxes = self._boxes
+        names = self.detector.info.names
+        counts = {names[i]: 0 for i in sorted(names)}
+        if boxes is not None:
+            for c in boxes.cls:
+                counts[names[int(c)]] += 1
+        return {"boxes": len(boxes) if boxes else 0, "dropped": self._dropped, "class_counts": counts}
