@@ -98,7 +98,9 @@ def _read_fields(path: Path) -> dict[str, tuple[float, int]]:
         line = node.start_mark.line + 1
         text = node.value if isinstance(node, yaml.ScalarNode) else None
         try:
-            value = float(str(text).strip().strip("\"'"))
+            # YAML spells NaN and infinity ".nan" / ".inf", which float() does not read.
+            raw = str(text).strip().strip("\"'").lower()
+            value = float(raw.replace(".nan", "nan").replace(".inf", "inf"))
         except ValueError:
             raise CameraError(f"{path}:{line}: {key} must be a number, got {text!r}") from None
         if not math.isfinite(value):

@@ -198,10 +198,10 @@ def format_listing(infos: list[SequenceInfo], data_root: Path, show_all: bool = 
     present = [i for i in infos if i.exists]
     absent = [i for i in infos if not i.exists]
     lines = [f"data root: {data_root}", f"present ({len(present)}):"]
-    width = max([len(i.name) + 24 * (not i.registered) for i in present], default=0)
-    for i in present:
+    labels = [i.name + ("" if i.registered else " (unregistered folder)") for i in present]
+    width = max(map(len, labels), default=0)
+    for i, label in zip(present, labels):
         frames = f"{i.frames:6d} frames" if i.frames is not None else "     ? frames"
-        label = i.name + ("" if i.registered else " (unregistered folder)")
         note = f"  [{i.problem}]" if i.problem else ""
         lines.append(f"  {label:{width}s} {frames} {i.megabytes:9.1f} MB  {i.path}{note}")
     families = sorted({i.name.partition("/")[0] for i in absent})
