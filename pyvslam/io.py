@@ -39,9 +39,6 @@ QUAT_NORM_TOLERANCE = 0.1  # farther from 1 than this is a wrong column, not rou
 ROTATION_TOLERANCE = 1e-3  # max |R^T R - I| accepted in a KITTI row (files hold ~7 digits)
 
 
-# --------------------------------------------------------------------------- atomic writing
-
-
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; on success, fsync it and rename it onto ``path``.
@@ -75,9 +72,6 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[IO[Any]]:
         raise
 
 
-# --------------------------------------------------------------------------- pose conversions
-
-
 def poses_from_tq(positions: np.ndarray, quats_xyzw: np.ndarray) -> np.ndarray:
     """Build ``T_world_cam`` from positions and quaternions.
 
@@ -107,9 +101,6 @@ def tq_from_poses(T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     quats = Rotation.from_matrix(T_world_cam[:, :3, :3]).as_quat()
     quats[quats[:, 3] < 0] *= -1.0
     return T_world_cam[:, :3, 3].copy(), quats
-
-
-# --------------------------------------------------------------------------- reading helpers
 
 
 @contextlib.contextmanager
@@ -152,9 +143,6 @@ def count_columns(source: Source) -> int:
     for _, _, values in _numeric_rows(source):
         return len(values)
     raise TrajectoryFileError(f"trajectory file {source} holds no poses")
-
-
-# --------------------------------------------------------------------------- TUM
 
 
 def read_tum(source: Source) -> Trajectory:
@@ -206,12 +194,9 @@ def write_tum(path: str | os.PathLike, traj: Trajectory) -> None:
     _check_finite(path, traj)
     positions, quats = tq_from_poses(traj.T_world_cam)
     with atomic_write(path) as handle:
-        for t, p, q in zip(traj.timestamps, positions, quats):
+        for t, p, q in zip(traj.timestamps, positions, quats, strict=True):
             numbers = " ".join(f"{v:.12g}" for v in (*p, *q))
             handle.write(f"{t:.6f} {numbers}\n")
-
-
-# --------------------------------------------------------------------------- KITTI
 
 
 def read_times(source: Source) -> np.ndarray:
@@ -285,8 +270,10 @@ def read_trajectory(
     columns = count_columns(path)
     if columns == 8:
         if times_path is not None:
-            raise TrajectoryFileError(f"{path} is a TUM file with its own timestamps; "
-                                      "a times file applies to KITTI files only")
+            raise TrajectoryFileError(
+                f"{path} is a TUM file with its own timestamps; "
+                "a times file applies to KITTI files only"
+            )
         return read_tum(path)
     if columns == 12:
         times = read_times(times_path) if times_path is not None else None
@@ -294,9 +281,6 @@ def read_trajectory(
     raise TrajectoryFileError(
         f"{path}: first pose line has {columns} values; expected 8 (TUM) or 12 (KITTI)"
     )
-
-
-# --------------------------------------------------------------------------- PLY
 
 
 def write_ply(
@@ -316,8 +300,14 @@ def write_ply(
             raise ValueError(
                 f"colors must be ({len(points_xyz)}, 3) uint8, got {colors.shape} {colors.dtype}"
             )
-    header = ["ply", "format ascii 1.0", f"element vertex {len(points_xyz)}",
-              "property double x", "property double y", "property double z"]
+    header = [
+        "ply",
+        "format ascii 1.0",
+        f"element vertex {len(points_xyz)}",
+        "property double x",
+        "property double y",
+        "property double z",
+    ]
     if colors is not None:
         header += ["property uchar red", "property uchar green", "property uchar blue"]
     header.append("end_header")
@@ -331,26 +321,28 @@ def write_ply(
 
 
 def read_ply(source: Source) -> tuple[np.ndarray, np.ndarray | None]:
-    """Read an ASCII PLY written by :func:`write_ply`: (N, 3) float64 points, (N, 3) uint8 or None."""
+    """Read an ASCII PLY written by :func:`write_ply`.
+
+    Returns:
+        (N, 3) float64 points and (N, 3) uint8 colours, or None when the file has none.
+    """
     with _open_text(source) as (handle, name):
         lines = handle.read().splitlines()
     try:
         end = lines.index("end_header")
     except ValueError:
         raise TrajectoryFileError(f"{name}: no 'end_header' line; expected an ASCII PLY") from None
-    if not lines or lines[0] != "ply" or "format ascii 1.0" not in lines[:end]:
+    if lines[0] != "ply" or "format ascii 1.0" not in lines[:end]:
         raise TrajectoryFileError(f"{name}:1: expected an ASCII PLY header ('ply', 'format ascii')")
-    count = next((int(l.split()[2]) for l in lines[:end] if l.startswith("element vertex")), 0)
-    has_color = any(l == "property uchar red" for l in lines[:end])
+    header = lines[:end]
+    count = next((int(h.split()[2]) for h in header if h.startswith("element vertex")), 0)
+    has_color = "property uchar red" in header
     body = lines[end + 1 : end + 1 + count]
     if len(body) != count:
         raise TrajectoryFileError(f"{name}: header promises {count} vertices, file has {len(body)}")
     values = np.array([row.split() for row in body], dtype=np.float64).reshape(count, -1)
     colors = values[:, 3:6].astype(np.uint8) if has_color else None
     return values[:, :3], colors
-
-
-# --------------------------------------------------------------------------- JSON
 
 
 def to_jsonable(obj: Any) -> Any:

@@ -1,4 +1,4 @@
-"""ATE/RPE: recovery of known Sim(3)/SE(3) transforms, equality with evo's own CLI, errors, plots."""
+"""ATE/RPE: known Sim(3)/SE(3) transforms recovered, equality with evo's own CLI, errors, plots."""
 
 from __future__ import annotations
 
@@ -52,8 +52,12 @@ def run_evo(tool: str, kind: str, gt: Path, est: Path, flags: list[str], out: Pa
     exe = str(exe) if exe.exists() else shutil.which(tool)
     assert exe, f"{tool} not installed (it comes with evo)"
     zip_path = out / f"{tool}_{est.stem}.zip"
-    subprocess.run([exe, kind, str(gt), str(est), *flags, "--save_results", str(zip_path),
-                    "--no_warnings"], check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [exe, kind, str(gt), str(est), *flags, "--save_results", str(zip_path), "--no_warnings"],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     with zipfile.ZipFile(zip_path) as archive:
         stats = json.loads(archive.read("stats.json"))
         with archive.open("error_array.npy") as handle:
@@ -113,8 +117,10 @@ def test_equals_evo_ape_on_perturbed_kitti07_tum_files(kitti_gt, tmp_path):
     pio.write_tum(tmp_path / "gt.txt", kitti_gt)
     pio.write_tum(tmp_path / "est.txt", est)
     ours = evaluate_files(tmp_path / "est.txt", tmp_path / "gt.txt", align="sim3")
-    assert_equals_evo(ours, run_evo("evo_ape", "tum", tmp_path / "gt.txt", tmp_path / "est.txt",
-                                    ["-as"], tmp_path))
+    assert_equals_evo(
+        ours,
+        run_evo("evo_ape", "tum", tmp_path / "gt.txt", tmp_path / "est.txt", ["-as"], tmp_path),
+    )
     assert ours.n_matched == 160
     assert ours.scale == pytest.approx(1 / 0.37, rel=0.01)
     assert 0.2 < ours.rmse < 0.8  # 0.3 m per axis of noise: about 0.3 * sqrt(3) = 0.52 m
@@ -125,10 +131,18 @@ def test_equals_evo_ape_and_rpe_on_kitti_format_without_times(kitti_gt, tmp_path
     pio.write_kitti(tmp_path / "gt.txt", kitti_gt)
     pio.write_kitti(tmp_path / "est.txt", est)
     ours = evaluate_files(tmp_path / "est.txt", tmp_path / "gt.txt", align="sim3")
-    assert_equals_evo(ours, run_evo("evo_ape", "kitti", tmp_path / "gt.txt",
-                                    tmp_path / "est.txt", ["-as"], tmp_path))
-    rpe = run_evo("evo_rpe", "kitti", tmp_path / "gt.txt", tmp_path / "est.txt",
-                  ["-as", "--delta", "1", "--delta_unit", "f"], tmp_path)
+    assert_equals_evo(
+        ours,
+        run_evo("evo_ape", "kitti", tmp_path / "gt.txt", tmp_path / "est.txt", ["-as"], tmp_path),
+    )
+    rpe = run_evo(
+        "evo_rpe",
+        "kitti",
+        tmp_path / "gt.txt",
+        tmp_path / "est.txt",
+        ["-as", "--delta", "1", "--delta_unit", "f"],
+        tmp_path,
+    )
     assert ours.rpe_rmse == pytest.approx(rpe["rmse"], abs=1e-6)
     assert ours.rpe_mean == pytest.approx(rpe["mean"], abs=1e-6)
 
@@ -144,8 +158,9 @@ def test_equals_evo_ape_with_association_on_tum_fr3(shared_data, tmp_path):
     pio.write_tum(tmp_path / "est.txt", est)
     for align, flags in (("sim3", ["-as"]), ("se3", ["-a"])):
         ours = evaluate_files(tmp_path / "est.txt", gt_path, align=align, max_diff=0.01)
-        assert_equals_evo(ours, run_evo("evo_ape", "tum", gt_path, tmp_path / "est.txt", flags,
-                                        tmp_path))
+        assert_equals_evo(
+            ours, run_evo("evo_ape", "tum", gt_path, tmp_path / "est.txt", flags, tmp_path)
+        )
         assert ours.n_matched == len(sparse) - 5
     assert 0.005 < evaluate(est, gt).rmse < 0.03  # 1 cm per axis of noise after Sim(3)
 
@@ -158,8 +173,11 @@ def test_too_few_associated_poses_names_files_and_max_diff(tmp_path):
     est = Trajectory(gt.timestamps[:2] + 0.005, gt.T_world_cam[:2])
     pio.write_tum(tmp_path / "gt.txt", gt)
     pio.write_tum(tmp_path / "est.txt", est)
-    with pytest.raises(EvaluationError, match=r"only 2 poses of .*est.txt.* match .*gt.txt.* "
-                       r"within max diff 0.01 s; expected at least 3"):
+    with pytest.raises(
+        EvaluationError,
+        match=r"only 2 poses of .*est.txt.* match .*gt.txt.* "
+        r"within max diff 0.01 s; expected at least 3",
+    ):
         evaluate_files(tmp_path / "est.txt", tmp_path / "gt.txt")
     far = Trajectory(gt.timestamps + 1000.0, gt.T_world_cam)
     with pytest.raises(EvaluationError, match="only 0 poses"):
@@ -222,8 +240,17 @@ def test_cli_eval_prints_summary_writes_json_and_reports_bad_rows(tmp_path, caps
     gt = curve_trajectory()
     pio.write_tum(tmp_path / "gt.txt", gt)
     pio.write_tum(tmp_path / "est.txt", transformed(gt, 0.37, 0.01))
-    rc = cli.main(["eval", "--est", str(tmp_path / "est.txt"), "--gt", str(tmp_path / "gt.txt"),
-                   "--json", str(tmp_path / "ate.json")])
+    rc = cli.main(
+        [
+            "eval",
+            "--est",
+            str(tmp_path / "est.txt"),
+            "--gt",
+            str(tmp_path / "gt.txt"),
+            "--json",
+            str(tmp_path / "ate.json"),
+        ]
+    )
     expected = evaluate_files(tmp_path / "est.txt", tmp_path / "gt.txt")
     assert rc == 0
     assert capsys.readouterr().out.strip() == expected.summary()

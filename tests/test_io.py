@@ -106,7 +106,9 @@ def test_trajectory_file_error_is_both_dataset_and_evaluation_error(tmp_path):
 
 def test_tum_reader_agrees_with_dataset_loader(shared_data):
     tum = pytest.importorskip("pyvslam.datasets.tum")
-    gt_path = shared_data / "TUM/rgbd_dataset_freiburg3_long_office_household_sparse/groundtruth.txt"
+    gt_path = (
+        shared_data / "TUM/rgbd_dataset_freiburg3_long_office_household_sparse/groundtruth.txt"
+    )
     ours = pio.read_tum(gt_path)
     theirs = tum.read_tum_trajectory(gt_path)
     assert len(ours) == 8710
@@ -226,10 +228,9 @@ def test_json_converts_numpy_paths_enums_and_nan(tmp_path):
 def test_atomic_write_keeps_old_file_when_writer_raises(tmp_path):
     path = tmp_path / "traj.txt"
     path.write_text("old contents\n")
-    with pytest.raises(RuntimeError, match="mid-way"):
-        with pio.atomic_write(path) as handle:
-            handle.write("new partial contents\n" * 1000)
-            raise RuntimeError("crashed mid-way")
+    with pytest.raises(RuntimeError, match="mid-way"), pio.atomic_write(path) as handle:
+        handle.write("new partial contents\n" * 1000)
+        raise RuntimeError("crashed mid-way")
     assert path.read_text() == "old contents\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["traj.txt"]
 
@@ -254,6 +255,5 @@ def test_atomic_write_binary_and_creates_folder(tmp_path):
     with pio.atomic_write(path, "wb") as handle:
         handle.write(b"\x89PNG")
     assert path.read_bytes() == b"\x89PNG"
-    with pytest.raises(ValueError, match="mode must be"):
-        with pio.atomic_write(path, "a"):
-            pass
+    with pytest.raises(ValueError, match="mode must be"), pio.atomic_write(path, "a"):
+        pass

@@ -20,14 +20,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--est", required=True, help="estimated trajectory file")
     parser.add_argument("--gt", required=True, help="ground-truth trajectory file")
-    parser.add_argument("--align", choices=ALIGNMENTS, default="sim3",
-                        help="Umeyama alignment of the estimate (default: sim3)")
-    parser.add_argument("--max-diff", type=float, default=0.01,
-                        help="largest timestamp difference for association, s (default 0.01)")
+    parser.add_argument(
+        "--align",
+        choices=ALIGNMENTS,
+        default="sim3",
+        help="Umeyama alignment of the estimate (default: sim3)",
+    )
+    parser.add_argument(
+        "--max-diff",
+        type=float,
+        default=0.01,
+        help="largest timestamp difference for association, s (default 0.01)",
+    )
     parser.add_argument("--est-times", help="times.txt for a KITTI-format estimate")
     parser.add_argument("--gt-times", help="times.txt for KITTI-format ground truth")
-    parser.add_argument("--plot", metavar="DIR",
-                        help="write trajectory.png and ate_over_time.png into DIR")
+    parser.add_argument(
+        "--plot", metavar="DIR", help="write trajectory.png and ate_over_time.png into DIR"
+    )
     parser.add_argument("--json", metavar="FILE", help="write the figures as JSON to FILE")
     parser.set_defaults(func=run)
 
@@ -36,8 +45,14 @@ def run(args: argparse.Namespace) -> int:
     from ..evaluation import evaluate_files
     from ..io import write_json
 
-    result = evaluate_files(args.est, args.gt, align=args.align, max_diff=args.max_diff,
-                            est_times=args.est_times, gt_times=args.gt_times)
+    result = evaluate_files(
+        args.est,
+        args.gt,
+        align=args.align,
+        max_diff=args.max_diff,
+        est_times=args.est_times,
+        gt_times=args.gt_times,
+    )
     print(result.summary())
     if args.json:
         write_json(args.json, result.as_dict())

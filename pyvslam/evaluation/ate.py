@@ -69,16 +69,31 @@ class AteResult:
 
     def __post_init__(self) -> None:
         m = self.n_matched
-        for name, shape in (("errors", (m,)), ("timestamps", (m,)),
-                            ("est_aligned", (m, 3)), ("gt_positions", (m, 3))):
+        for name, shape in (
+            ("errors", (m,)),
+            ("timestamps", (m,)),
+            ("est_aligned", (m, 3)),
+            ("gt_positions", (m, 3)),
+        ):
             if getattr(self, name).shape != shape:
-                raise ValueError(f"AteResult.{name} has shape {getattr(self, name).shape}, "
-                                 f"expected {shape}")
+                raise ValueError(
+                    f"AteResult.{name} has shape {getattr(self, name).shape}, expected {shape}"
+                )
 
     def as_dict(self) -> dict[str, Any]:
         """The scalar figures, for ``run.json`` (arrays left out: they belong in the TUM file)."""
-        keys = ("rmse", "mean", "median", "std", "max", "min", "scale", "rpe_rmse", "rpe_mean",
-                "max_diff")
+        keys = (
+            "rmse",
+            "mean",
+            "median",
+            "std",
+            "max",
+            "min",
+            "scale",
+            "rpe_rmse",
+            "rpe_mean",
+            "max_diff",
+        )
         out: dict[str, Any] = {k: float(getattr(self, k)) for k in keys}
         out["n_matched"] = int(self.n_matched)
         out["align"] = self.align
@@ -157,8 +172,9 @@ def _to_evo(traj: Trajectory, name: str) -> Any:
     )
 
 
-def _associate(est: Trajectory, gt: Trajectory, max_diff: float, est_name: str,
-               gt_name: str, sync: Any) -> tuple[Any, Any]:
+def _associate(
+    est: Trajectory, gt: Trajectory, max_diff: float, est_name: str, gt_name: str, sync: Any
+) -> tuple[Any, Any]:
     """Associated copies (gt, est) with equal pose counts, or EvaluationError."""
     if len(est) == 0 or len(gt) == 0:
         empty = est_name if len(est) == 0 else gt_name
@@ -189,8 +205,9 @@ def _metrics(evo_est: Any, evo_gt: Any, align: str, max_diff: float, scale: floa
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((evo_gt, evo_est))
     stats = ape.get_all_statistics()
-    rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=Unit.frames,
-                      all_pairs=False)
+    rpe = metrics.RPE(
+        metrics.PoseRelation.translation_part, delta=1, delta_unit=Unit.frames, all_pairs=False
+    )
     rpe.process_data((evo_gt, evo_est))
     rpe_stats = rpe.get_all_statistics()
     return AteResult(
@@ -246,5 +263,11 @@ def evaluate_files(
             "times are matched by row, so they must have equal length (or pass "
             "--est-times/--gt-times)"
         )
-    return evaluate(est, gt, align=align, max_diff=max_diff,
-                    est_name=str(Path(est_path)), gt_name=str(Path(gt_path)))
+    return evaluate(
+        est,
+        gt,
+        align=align,
+        max_diff=max_diff,
+        est_name=str(Path(est_path)),
+        gt_name=str(Path(gt_path)),
+    )

@@ -53,7 +53,7 @@ def save_plots(result: AteResult, out_dir: str | os.PathLike, title: str = "") -
     except OSError as exc:
         raise OutputError(f"cannot create plot folder {out_dir}: {exc.strerror or exc}") from exc
     paths = [out_dir / "trajectory.png", out_dir / "ate_over_time.png"]
-    for path, draw in zip(paths, (_draw_trajectory, _draw_errors)):
+    for path, draw in zip(paths, (_draw_trajectory, _draw_errors), strict=True):
         fig = draw(Figure, result, title)
         FigureCanvasAgg(fig)
         with atomic_write(path, "wb") as handle:
@@ -67,17 +67,23 @@ def _draw_trajectory(figure_class, result: AteResult, title: str):
     a, b = plane_axes(result.gt_positions)
     fig = figure_class(figsize=(6.4, 5.6))
     ax = fig.add_subplot()
-    ax.plot(result.gt_positions[:, a], result.gt_positions[:, b], "-", color="0.3",
-            label="ground truth")
-    ax.plot(result.est_aligned[:, a], result.est_aligned[:, b], "-", color="tab:blue",
-            label=f"estimate ({result.align}-aligned)")
-    ax.plot(result.gt_positions[0, a], result.gt_positions[0, b], "o", color="0.3",
-            label="start")
+    ax.plot(
+        result.gt_positions[:, a], result.gt_positions[:, b], "-", color="0.3", label="ground truth"
+    )
+    ax.plot(
+        result.est_aligned[:, a],
+        result.est_aligned[:, b],
+        "-",
+        color="tab:blue",
+        label=f"estimate ({result.align}-aligned)",
+    )
+    ax.plot(result.gt_positions[0, a], result.gt_positions[0, b], "o", color="0.3", label="start")
     ax.set_xlabel(f"{AXIS_NAMES[a]} (m)")
     ax.set_ylabel(f"{AXIS_NAMES[b]} (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(f"{title + ': ' if title else ''}ATE RMSE {result.rmse:.3f} m, "
-                 f"{result.n_matched} poses")
+    ax.set_title(
+        f"{title + ': ' if title else ''}ATE RMSE {result.rmse:.3f} m, {result.n_matched} poses"
+    )
     ax.legend(loc="best")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
@@ -90,8 +96,9 @@ def _draw_errors(figure_class, result: AteResult, title: str):
     fig = figure_class(figsize=(6.4, 3.6))
     ax = fig.add_subplot()
     ax.plot(t, result.errors, "-", color="tab:red", label="translation error")
-    ax.axhline(result.rmse, color="k", linestyle="--", linewidth=1,
-               label=f"RMSE {result.rmse:.3f} m")
+    ax.axhline(
+        result.rmse, color="k", linestyle="--", linewidth=1, label=f"RMSE {result.rmse:.3f} m"
+    )
     ax.set_xlabel("time since first matched pose (s)")
     ax.set_ylabel("ATE (m)")
     ax.set_ylim(bottom=0.0)
