@@ -25,6 +25,8 @@ class FeatureConfig:
     min_fast_threshold: int = 7
     grid_cell_px: int = 32  # the image is split into cells this size so features spread out
     edge_threshold: int = 19
+    use_detection_mask: bool = False  # ask the filter where to detect, when it can say
+    min_keypoints: int = 50  # fewer after the filter: the frame cannot be tracked
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +39,7 @@ class InitConfig:
     min_triangulated: int = 60
     ransac_threshold_px: float = 1.0
     max_frames_apart: int = 15
+    match_ratio: float = 0.8
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +51,9 @@ class TrackingConfig:
     ratio: float = 0.9
     min_inliers: int = 30
     pnp_reprojection_px: float = 3.0
+    refine_radius_px: float = 5.0  # second search, around the refined pose
+    lost_frames_before_reinit: int = 5  # relocalization attempts before starting a new map
+    relocalize_keyframes: int = 5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,9 +63,15 @@ class MappingConfig:
     keyframe_min_frames: int = 1
     keyframe_max_frames: int = 10
     keyframe_tracked_ratio: float = 0.8
+    keyframe_min_inliers: int = 100  # fewer tracked points than this: a keyframe now
     min_triangulation_angle_deg: float = 1.0
     max_reprojection_px: float = 2.5
-    local_keyframes: int = 10
+    local_keyframes: int = 10  # their points are the local map searched in each frame
+    triangulation_neighbours: int = 2  # new points are made with this many previous keyframes
+    triangulation_ratio: float = 0.8
+    triangulation_hamming: int = 50
+    cull_found_ratio: float = 0.25  # a new point found in fewer of the frames that see it dies
+    keep_keyframes: int = 20  # keyframes with full data; older ones keep only their pose
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +83,8 @@ class BackendConfig:
     huber_px: float = 2.0
     iterations: int = 10
     pixel_sigma: float = 1.0
+    gate_px: float = 8.0
+    enabled: bool = True
 
 
 @dataclasses.dataclass(frozen=True)

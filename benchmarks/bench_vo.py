@@ -1,0 +1,95 @@
+"""Run the odometry over a sequence: ATE (Sim(3)), frames posed, per-stage ms, frames/s, memory.
+
+Usage:
+    python benchmarks/bench_vo.py KITTI/07 [--data-root ../shared/data] [--frames N] [--no-ba]
+    python benchmarks/bench_vo.py --synth drive --frames 1000 --rss
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pyvslam.config import VOConfig, override
+from pyvslam.odometry import STAGES, VisualOdometry
+from pyvslam.types import TrackState
+
+
+def rss_mib() -> float:
+    """Current resident memory of this process in MiB (Linux /proc)."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * resource.getpagesize() / 2**20
+
+
+def open_any(args):
+    from pyvslam.datasets import open_sequence
+
+    if args.synth:
+        from pyvslam.datasets.synth import render
+        from pyvslam.datasets.tum import TumSequence
+
+        out = Path(tempfile.mkdtemp(prefix="bench_vo_")) / args.synth
+        render(out, preset=args.synth, frames=args.frames or 300, seed=0)
+        return TumSequence(out)
+    return open_sequence(args.sequence, data_root=args.data_root)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("sequence", nargs="?", default="KITTI/07")
+    ap.add_argument("--data-root", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
+    ap.add_argument("--synth", default=None, help="a synth preset instead of a sequence")
+    ap.add_argument("--frames", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-ba", action="store_true")
+    ap.add_argument("--rss", action="store_true", help="print resident memory every 100 frames")
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides key=value")
+    ap.add_argument("-v", action="store_true")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.DEBUG if args.v else logging.WARNING)
+    seq = open_any(args)
+    changes = dict(kv.split("=", 1) for kv in args.set)
+    if args.no_ba:
+        changes["backend.enabled"] = "false"
+    cfg = override(VOConfig(), changes)
+    vo = VisualOdometry(seq.camera, cfg, seed=args.seed)
+    n = min(len(seq), args.frames) if args.frames else len(seq)
+    results, t_read = [], 0.0
+    t_start = time.perf_counter()
+    for i in range(n):
+        t0 = time.perf_counter()
+        frame = seq.frame(i)
+        t_read += time.perf_counter() - t0
+        results.append(vo.process(frame))
+        if args.rss and (i + 1) % 100 == 0:
+            print(f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}")
+    wall = time.perf_counter() - t_start
+    report(seq, vo, results, wall, t_read, n)
+
+
+def report(seq, vo, results, wall, t_read, n) -> None:
+    traj = vo.trajectory()
+    init = next((r.index for r in results if r.state != TrackState.NOT_INITIALIZED), None)
+    print(f"frames {n}, posed {len(traj)} ({100 * len(traj) / n:.1f}%), init frame {init}, "
+          f"keyframes {len(vo.keyframe_trajectory())}, breaks {len(vo.breaks)}")
+    print("states", {k: v for k, v in vo.counts.items() if v})
+    ms = {s: np.mean([r.timings_ms[s] for r in results]) for s in STAGES}
+    print("mean ms per frame: " + ", ".join(f"{s} {v:.1f}" for s, v in ms.items())
+          + f", read {1000 * t_read / n:.1f}")
+    print(f"wall {wall:.2f} s, {n / wall:.1f} frames/s (including image reading)")
+    if seq.ground_truth is not None and len(traj) > 2:
+        from pyvslam.evaluation import evaluate
+
+        ate = evaluate(traj, seq.ground_truth, align="sim3")
+        print(f"ATE RMSE (Sim3) {ate.rmse:.3f} m, path {seq.ground_truth.path_length():.1f} m")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,123 @@
+"""ORB features over a scale pyramid, spread evenly over the image.
+
+OpenCV's ORB keeps the strongest corners of each pyramid level, which on a street scene puts
+most of them on one tree. We ask it for several times the budget and then keep the best few per
+grid cell (ranked within the cell, then by response), so every textured part of the image gets
+its share before any cell gets a second helping.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+
+from ..config import FeatureConfig
+from ..types import Keypoints
+
+log = logging.getLogger(__name__)
+
+OVERSAMPLE = 3  # ORB detects this many times the budget; the grid keeps the spread-out best
+
+
+class OrbExtractor:
+    """Detect and describe ORB keypoints with an even spatial spread.
+
+    Args:
+        config: pyramid, budget and grid settings.
+    """
+
+    def __init__(self, config: FeatureConfig) -> None:
+        self.config = config
+        self._orb = cv2.ORB_create(
+            nfeatures=config.n_features * OVERSAMPLE,
+            scaleFactor=config.scale_factor,
+            nlevels=config.n_levels,
+            edgeThreshold=config.edge_threshold,
+            patchSize=31,
+            fastThreshold=config.fast_threshold,
+        )
+        self._orb_low = cv2.ORB_create(
+            nfeatures=config.n_features * OVERSAMPLE,
+            scaleFactor=config.scale_factor,
+            nlevels=config.n_levels,
+            edgeThreshold=config.edge_threshold,
+            patchSize=31,
+            fastThreshold=config.min_fast_threshold,
+        )
+
+    def detect(self, image: np.ndarray, mask: np.ndarray | None = None) -> Keypoints:
+        """Keypoints of one gray image.
+
+        Args:
+            image: (H, W) uint8 gray.
+            mask: optional (H, W) uint8, 0 where nothing may be detected.
+        Returns:
+            At most ``n_features`` keypoints, spread over the grid.
+        """
+        kps = self._orb.detect(image, mask)
+        if len(kps) < self.config.n_features:
+            # Low contrast: ORB-SLAM lowers the FAST threshold rather than give up on the image.
+            kps = self._orb_low.detect(image, mask)
+        if len(kps) == 0:
+            return Keypoints.empty()
+        pts = cv2.KeyPoint_convert(kps).reshape(-1, 2)
+        responses = np.array([k.response for k in kps], np.float32)
+        keep = spread_over_grid(pts, responses, image.shape, self.config.grid_cell_px,
+                                self.config.n_features)
+        # Describing only the kept ones halves the cost; ORB drops none of them (the detector
+        # already kept clear of the border), but we re-read the list it returns to be sure.
+        kps, desc = self._orb.compute(image, [kps[i] for i in keep])
+        if desc is None or len(kps) == 0:
+            return Keypoints.empty()
+        return _to_keypoints(kps, desc)
+
+
+def _to_keypoints(kps: tuple, desc: np.ndarray) -> Keypoints:
+    pts = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float32)
+    meta = np.array([(k.size, k.octave, k.angle, k.response) for k in kps], np.float32)
+    return Keypoints(
+        points_xy=pts,
+        sizes=meta[:, 0].copy(),
+        octaves=meta[:, 1].astype(np.int32),
+        angles=meta[:, 2].copy(),
+        responses=meta[:, 3].copy(),
+        descriptors=np.ascontiguousarray(desc, dtype=np.uint8),
+    )
+
+
+def spread_over_grid(
+    points_xy: np.ndarray, responses: np.ndarray, shape: tuple[int, ...], cell_px: int, budget: int
+) -> np.ndarray:
+    """Indices of at most ``budget`` points, taking each cell's best before any cell's second.
+
+    Args:
+        points_xy: (N, 2) pixels.
+        responses: (N,) detector responses (higher is better).
+        shape: image (H, W).
+        cell_px: grid cell size in pixels.
+        budget: how many to keep.
+    Returns:
+        (K,) int64 indices, sorted ascending (so the order of keypoints stays the detector's).
+    """
+    n = len(points_xy)
+    if n <= budget:
+        return np.arange(n)
+    cols = int(np.ceil(shape[1] / cell_px))
+    cx = np.clip((points_xy[:, 0] // cell_px).astype(np.int64), 0, cols - 1)
+    cy = (points_xy[:, 1] // cell_px).astype(np.int64)
+    cell = cy * cols + cx
+    # Sort by cell, then by falling response; ties broken by index so the result is stable.
+    order = np.lexsort((np.arange(n), -responses, cell))
+    sorted_cell = cell[order]
+    first = np.r_[0, np.flatnonzero(np.diff(sorted_cell)) + 1]
+    starts = np.repeat(first, np.diff(np.r_[first, n]))
+    rank = np.arange(n) - starts  # 0 for each cell's best, 1 for its second, ...
+    pick = np.lexsort((np.arange(n), -responses[order], rank))[:budget]
+    return np.sort(order[pick])
+
+
+def level_sigma(octaves: np.ndarray, scale_factor: float) -> np.ndarray:
+    """(N,) pixel standard deviation of a keypoint's position, growing with its pyramid level."""
+    return np.power(scale_factor, octaves.astype(np.float64))

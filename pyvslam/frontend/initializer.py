@@ -1,0 +1,214 @@
+"""Two-view initialization: homography or fundamental model, parallax check, triangulation.
+
+Follows ORB-SLAM's recipe. Both models are fitted with RANSAC and scored by the symmetric
+transfer (H) or epipolar (F) errors of all matches; the homography wins when it explains at
+least 45% of the combined score (a planar or low-parallax scene), otherwise the essential
+matrix does. The winner's pose is accepted only with enough well-triangulated points and enough
+parallax, so a weak pair makes the caller wait for a later frame instead of starting a bad map.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..config import InitConfig
+
+log = logging.getLogger(__name__)
+
+CHI2_1DOF = 3.841  # 95% for a point-to-line distance
+CHI2_2DOF = 5.991  # 95% for a point-to-point distance
+
+
+@dataclass(frozen=True)
+class TwoViewResult:
+    """An accepted initialization.
+
+    Attributes:
+        model: "H" or "F".
+        T_cam2_cam1: (4, 4) pose of view 1 in view 2's frame (unit-free translation).
+        points_cam1: (M, 3) triangulated points in view 1's frame.
+        match_index: (M,) indices into the matches given, one per point.
+        parallax_deg: median parallax of the triangulated points.
+        score_ratio: S_H / (S_H + S_F).
+    """
+
+    model: str
+    T_cam2_cam1: np.ndarray
+    points_cam1: np.ndarray
+    match_index: np.ndarray
+    parallax_deg: float
+    score_ratio: float
+
+
+@dataclass(frozen=True)
+class TwoViewRejection:
+    """Why a pair was not accepted (the caller keeps waiting)."""
+
+    reason: str
+    parallax_deg: float = 0.0
+
+
+def initialize_two_view(
+    uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray, config: InitConfig, seed: int = 0
+) -> TwoViewResult | TwoViewRejection:
+    """Relative pose and points from matched undistorted pixels of two views.
+
+    Args:
+        uv1, uv2: (M, 2) float64 matched pixels in views 1 and 2 (undistorted).
+        K: (3, 3) intrinsics.
+        config: thresholds (inliers, parallax, triangulated points, RANSAC pixels).
+        seed: OpenCV RNG seed, so RANSAC draws the same samples every run.
+    Returns:
+        A TwoViewResult, or a TwoViewRejection saying why not.
+    """
+    if len(uv1) < config.min_matches:
+        return TwoViewRejection(f"{len(uv1)} matches < {config.min_matches}")
+    th = config.ransac_threshold_px
+    cv2.setRNGSeed(seed)
+    H, _ = cv2.findHomography(uv1, uv2, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=200)
+    cv2.setRNGSeed(seed)
+    F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
+    if F is not None and F.shape != (3, 3):
+        F = F[:3]
+    s_h, in_h = score_homography(H, uv1, uv2, th) if H is not None else (0.0, None)
+    s_f, in_f = score_fundamental(F, uv1, uv2, th) if F is not None else (0.0, None)
+    if s_h + s_f <= 0:
+        return TwoViewRejection("neither model fits")
+    ratio = s_h / (s_h + s_f)
+    if ratio > 0.45:
+        candidates = _poses_from_homography(H, K)
+        inliers = in_h
+    else:
+        E = K.T @ F @ K
+        candidates = _poses_from_essential(E)
+        inliers = in_f
+    if int(inliers.sum()) < config.min_inliers:
+        return TwoViewRejection(f"{int(inliers.sum())} inliers < {config.min_inliers}")
+    return _best_pose(candidates, uv1, uv2, K, inliers, config, "H" if ratio > 0.45 else "F", ratio)
+
+
+def score_homography(H: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, sigma: float):
+    """ORB-SLAM's score: sum over both transfer directions of (chi2 limit - error) for inliers."""
+    inv_s2 = 1.0 / sigma**2
+    try:
+        H_inv = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return 0.0, np.zeros(len(uv1), bool)
+    e12 = _transfer_error(H, uv1, uv2) * inv_s2
+    e21 = _transfer_error(H_inv, uv2, uv1) * inv_s2
+    ok = (e12 < CHI2_2DOF) & (e21 < CHI2_2DOF)
+    score = np.where(e12 < CHI2_2DOF, CHI2_2DOF - e12, 0) + np.where(e21 < CHI2_2DOF, CHI2_2DOF - e21, 0)
+    return float(score[ok].sum()), ok
+
+
+def score_fundamental(F: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, sigma: float):
+    """Like :func:`score_homography` with point-to-epipolar-line errors (scored on 2 dof)."""
+    inv_s2 = 1.0 / sigma**2
+    e2 = _epipolar_error(F, uv1, uv2) * inv_s2
+    e1 = _epipolar_error(F.T, uv2, uv1) * inv_s2
+    ok = (e2 < CHI2_1DOF) & (e1 < CHI2_1DOF)
+    score = np.where(e2 < CHI2_1DOF, CHI2_2DOF - e2, 0) + np.where(e1 < CHI2_1DOF, CHI2_2DOF - e1, 0)
+    return float(score[ok].sum()), ok
+
+
+def _transfer_error(H: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ah = np.c_[a, np.ones(len(a))] @ H.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        proj = ah[:, :2] / ah[:, 2:3]
+    err = np.sum((proj - b) ** 2, axis=1)
+    return np.nan_to_num(err, nan=1e9, posinf=1e9)
+
+
+def _epipolar_error(F: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Squared distance of b to the epipolar line F a."""
+    lines = np.c_[a, np.ones(len(a))] @ F.T
+    num = np.sum(lines[:, :2] * b, axis=1) + lines[:, 2]
+    den = lines[:, 0] ** 2 + lines[:, 1] ** 2
+    return num**2 / np.maximum(den, 1e-12)
+
+
+def _poses_from_homography(H: np.ndarray, K: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    _, Rs, ts, _ = cv2.decomposeHomographyMat(H, K)
+    return [(R, t.ravel()) for R, t in zip(Rs, ts)]
+
+
+def _poses_from_essential(E: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    R1, R2, t = cv2.decomposeEssentialMat(E)
+    t = t.ravel()
+    return [(R1, t), (R1, -t), (R2, t), (R2, -t)]
+
+
+def triangulate(
+    P1: np.ndarray, P2: np.ndarray, uv1: np.ndarray, uv2: np.ndarray
+) -> np.ndarray:
+    """(M, 3) points in the frame where P1 = K [R1|t1] and P2 = K [R2|t2] are expressed."""
+    X = cv2.triangulatePoints(P1, P2, uv1.T.astype(np.float64), uv2.T.astype(np.float64))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (X[:3] / X[3]).T
+
+
+def check_points(
+    X: np.ndarray, T2: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray, max_err2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which points (in view 1's frame) are finite, in front of both views and reproject well.
+
+    Returns:
+        (good (M,) bool, cos_parallax (M,)).
+    """
+    X2 = X @ T2[:3, :3].T + T2[:3, 3]
+    finite = np.all(np.isfinite(X), axis=1)
+    c2 = -T2[:3, :3].T @ T2[:3, 3]  # centre of view 2 in view 1's frame
+    r1 = X / np.linalg.norm(X, axis=1, keepdims=True).clip(1e-12)
+    r2 = X - c2
+    r2 /= np.linalg.norm(r2, axis=1, keepdims=True).clip(1e-12)
+    cos_par = np.sum(r1 * r2, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p1 = (X @ K.T)[:, :2] / X[:, 2:3]
+        p2 = (X2 @ K.T)[:, :2] / X2[:, 2:3]
+        e1 = np.sum((p1 - uv1) ** 2, axis=1)
+        e2 = np.sum((p2 - uv2) ** 2, axis=1)
+        good = finite & (X[:, 2] > 0) & (X2[:, 2] > 0) & (e1 < max_err2) & (e2 < max_err2)
+    return good, cos_par
+
+
+def _best_pose(candidates, uv1, uv2, K, inliers, config: InitConfig, model: str, ratio: float):
+    P1 = K @ np.eye(3, 4)
+    max_err2 = 4.0 * config.ransac_threshold_px**2 * CHI2_2DOF
+    results = []
+    for R, t in candidates:
+        t = t / max(np.linalg.norm(t), 1e-12)
+        T2 = np.eye(4)
+        T2[:3, :3], T2[:3, 3] = R, t
+        X = triangulate(P1, K @ T2[:3], uv1, uv2)
+        good, cos_par = check_points(X, T2, uv1, uv2, K, max_err2)
+        good &= inliers
+        # A point only counts if it has parallax: far points fit every candidate pose.
+        n_good = int((good & (cos_par < 0.99998)).sum())
+        results.append((n_good, T2, X, good, cos_par))
+    results.sort(key=lambda r: -r[0])
+    n_best, T2, X, good, cos_par = results[0]
+    n_second = results[1][0] if len(results) > 1 else 0
+    parallax = _parallax_deg(cos_par[good])
+    if n_best < config.min_triangulated:
+        return TwoViewRejection(f"{n_best} triangulated < {config.min_triangulated}", parallax)
+    if n_second > 0.75 * n_best:
+        return TwoViewRejection(f"ambiguous {model} pose ({n_best} vs {n_second} points)", parallax)
+    if parallax < config.min_parallax_deg:
+        return TwoViewRejection(f"parallax {parallax:.2f} deg < {config.min_parallax_deg}", parallax)
+    keep = good & (cos_par < 0.99998)
+    idx = np.flatnonzero(keep)
+    log.debug("init %s: %d points, parallax %.2f deg, ratio %.2f", model, len(idx), parallax, ratio)
+    return TwoViewResult(model, T2, X[idx], idx, parallax, ratio)
+
+
+def _parallax_deg(cos_par: np.ndarray) -> float:
+    """ORB-SLAM's parallax of a point set: that of its 50th-largest (forward motion leaves most
+    points, the far ones, with almost none, so a median would wait for ever on a road)."""
+    if len(cos_par) == 0:
+        return 0.0
+    k = min(50, len(cos_par) - 1)
+    return float(np.degrees(np.arccos(np.clip(np.sort(cos_par)[k], -1.0, 1.0))))

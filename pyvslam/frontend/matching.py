@@ -1,0 +1,132 @@
+"""Descriptor matching: brute force for two views, and search by projection against the map.
+
+Hamming distances of candidate pairs are computed in numpy with a 256-entry popcount table on
+XOR'd descriptors, so a projection search over a few thousand map points stays vectorized.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+
+def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamming distance of (N, 32) uint8 descriptors -> (N,) int32 bits."""
+    return POPCOUNT[np.bitwise_xor(a, b)].sum(axis=1, dtype=np.int32)
+
+
+def match_brute_force(
+    desc_a: np.ndarray,
+    desc_b: np.ndarray,
+    ratio: float = 0.8,
+    max_hamming: int = 64,
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
+    """Mutual nearest neighbours passing Lowe's ratio test.
+
+    Args:
+        desc_a: (Na, 32) uint8 query descriptors.
+        desc_b: (Nb, 32) uint8 train descriptors.
+        ratio: best distance must be below ``ratio`` times the second best.
+        max_hamming: largest accepted distance in bits.
+        mask: optional (Na, Nb) uint8, nonzero where a pair may match (epipolar constraint).
+    Returns:
+        (M, 2) int64 pairs (index into a, index into b), sorted by index into a.
+    """
+    if len(desc_a) < 2 or len(desc_b) < 2:
+        return np.zeros((0, 2), np.int64)
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+    knn = bf.knnMatch(desc_a, desc_b, k=2, mask=mask) if mask is not None else bf.knnMatch(
+        desc_a, desc_b, k=2
+    )
+    rows = []
+    for m in knn:
+        if not m:
+            continue
+        best = m[0]
+        if best.distance > max_hamming:
+            continue
+        if len(m) > 1 and best.distance >= ratio * m[1].distance:
+            continue
+        rows.append((best.queryIdx, best.trainIdx, best.distance))
+    if not rows:
+        return np.zeros((0, 2), np.int64)
+    arr = np.array(rows, dtype=np.float64)
+    return _one_to_one(arr[:, 0].astype(np.int64), arr[:, 1].astype(np.int64), arr[:, 2])
+
+
+def _one_to_one(ia: np.ndarray, ib: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Keep, for each b, only its closest a (ties: lowest a), so no keypoint is used twice."""
+    order = np.lexsort((ia, dist, ib))
+    ib_sorted = ib[order]
+    first = np.r_[True, ib_sorted[1:] != ib_sorted[:-1]]
+    keep = order[first]
+    keep = keep[np.argsort(ia[keep], kind="stable")]
+    return np.stack([ia[keep], ib[keep]], axis=1)
+
+
+def search_by_projection(
+    proj_uv: np.ndarray,
+    point_desc: np.ndarray,
+    radius_px: np.ndarray | float,
+    kps_uv: np.ndarray,
+    kps_desc: np.ndarray,
+    max_hamming: int,
+    ratio: float,
+    tree: cKDTree | None = None,
+) -> np.ndarray:
+    """Match projected map points to keypoints within a radius.
+
+    Args:
+        proj_uv: (P, 2) predicted pixel positions of map points (undistorted).
+        point_desc: (P, 32) uint8 descriptors of those points.
+        radius_px: search radius in pixels, scalar or (P,).
+        kps_uv: (N, 2) undistorted keypoint positions.
+        kps_desc: (N, 32) uint8 keypoint descriptors.
+        max_hamming: largest accepted distance.
+        ratio: best must be below ``ratio`` times the second best candidate in the radius.
+        tree: a cKDTree over ``kps_uv``, when the caller already has one.
+    Returns:
+        (M, 2) int64 pairs (point index, keypoint index), one-to-one, sorted by point index.
+    """
+    if len(proj_uv) == 0 or len(kps_uv) == 0:
+        return np.zeros((0, 2), np.int64)
+    tree = tree if tree is not None else cKDTree(kps_uv)
+    radius = np.broadcast_to(np.asarray(radius_px, dtype=np.float64), (len(proj_uv),))
+    lists = tree.query_ball_point(proj_uv, radius)
+    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    if counts.sum() == 0:
+        return np.zeros((0, 2), np.int64)
+    pi = np.repeat(np.arange(len(proj_uv)), counts)
+    ki = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(counts.sum()))
+    dist = hamming(point_desc[pi], kps_desc[ki])
+    best, second, best_k = _best_two(pi, ki, dist, len(proj_uv))
+    ok = (best <= max_hamming) & (best < ratio * second)
+    pts = np.flatnonzero(ok)
+    if len(pts) == 0:
+        return np.zeros((0, 2), np.int64)
+    pairs = _one_to_one(pts, best_k[pts], best[pts].astype(np.float64))
+    return pairs[np.argsort(pairs[:, 0], kind="stable")]
+
+
+def _best_two(
+    pi: np.ndarray, ki: np.ndarray, dist: np.ndarray, n_points: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point: best distance, second-best distance (inf if none) and the best keypoint."""
+    order = np.lexsort((ki, dist, pi))
+    ps, ds, ks = pi[order], dist[order], ki[order]
+    first = np.r_[True, ps[1:] != ps[:-1]]
+    best = np.full(n_points, 10_000, np.int64)
+    best_k = np.full(n_points, -1, np.int64)
+    best[ps[first]] = ds[first]
+    best_k[ps[first]] = ks[first]
+    second = np.full(n_points, np.inf)
+    nxt = np.flatnonzero(first) + 1
+    has_second = nxt < len(ps)
+    nxt = nxt[has_second]
+    same = ps[nxt] == ps[nxt - 1]
+    second[ps[nxt[same]]] = ds[nxt[same]]
+    return best, second, best_k

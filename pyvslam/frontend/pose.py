@@ -1,0 +1,112 @@
+"""Pose of one camera from 3-D to 2-D matches: robust Gauss-Newton and a PnP RANSAC fallback.
+
+The refinement is ORB-SLAM's motion-only bundle adjustment in numpy: a few rounds of
+Gauss-Newton with a Huber kernel, after each of which every match is classified inlier or
+outlier by its chi-square error (2 dof, 95%), so an outlier can come back if the pose moves.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+CHI2_2DOF = 5.991
+
+
+def project(T_cam_world: np.ndarray, xyz: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points (P, 3) -> (pixels (P, 2), depth (P,)) in a pinhole camera (no distortion)."""
+    pc = xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.stack([K[0, 0] * pc[:, 0] / z + K[0, 2], K[1, 1] * pc[:, 1] / z + K[1, 2]], axis=1)
+    return uv, z
+
+
+def _so3_exp(w: np.ndarray) -> np.ndarray:
+    R, _ = cv2.Rodrigues(w.reshape(3, 1))
+    return R
+
+
+def _gauss_newton(T: np.ndarray, X: np.ndarray, uv: np.ndarray, inv_sigma2: np.ndarray,
+                  K: np.ndarray, huber: bool, iterations: int) -> np.ndarray:
+    fx, fy = K[0, 0], K[1, 1]
+    delta = np.sqrt(CHI2_2DOF)
+    T = T.copy()
+    for _ in range(iterations):
+        pc = X @ T[:3, :3].T + T[:3, 3]
+        x, y, z = pc[:, 0], pc[:, 1], np.maximum(pc[:, 2], 1e-6)
+        r = np.stack([fx * x / z + K[0, 2] - uv[:, 0], fy * y / z + K[1, 2] - uv[:, 1]], axis=1)
+        e = np.sqrt(np.sum(r * r, axis=1) * inv_sigma2)
+        w = inv_sigma2 * (np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)) if huber else 1.0)
+        iz, iz2 = 1.0 / z, 1.0 / (z * z)
+        J = np.zeros((len(X), 2, 6))
+        # d(pixel)/d(xi) for a left perturbation xi = (omega, v): d p = -[p]x omega + v.
+        J[:, 0, 0] = -fx * x * y * iz2
+        J[:, 0, 1] = fx * (1 + x * x * iz2)
+        J[:, 0, 2] = -fx * y * iz
+        J[:, 0, 3] = fx * iz
+        J[:, 0, 5] = -fx * x * iz2
+        J[:, 1, 0] = -fy * (1 + y * y * iz2)
+        J[:, 1, 1] = fy * x * y * iz2
+        J[:, 1, 2] = fy * x * iz
+        J[:, 1, 4] = fy * iz
+        J[:, 1, 5] = -fy * y * iz2
+        H = np.einsum("n,nki,nkj->ij", w, J, J)
+        g = np.einsum("n,nki,nk->i", w, J, r)
+        try:
+            xi = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
+        except np.linalg.LinAlgError:
+            break
+        dT = np.eye(4)
+        dT[:3, :3] = _so3_exp(xi[:3])
+        dT[:3, 3] = xi[3:]
+        T = dT @ T
+        if np.linalg.norm(xi) < 1e-8:
+            break
+    return T
+
+
+def refine_pose(T_cam_world: np.ndarray, X: np.ndarray, uv: np.ndarray, sigma: np.ndarray,
+                K: np.ndarray, rounds: int = 4, iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Motion-only bundle adjustment.
+
+    Args:
+        T_cam_world: (4, 4) initial guess.
+        X: (M, 3) world points; uv: (M, 2) undistorted pixels; sigma: (M,) pixel std-devs.
+        K: (3, 3) intrinsics.
+    Returns:
+        (T_cam_world (4, 4), inlier (M,) bool).
+    """
+    inlier = np.ones(len(X), bool)
+    inv_s2 = 1.0 / sigma**2
+    T = T_cam_world
+    for k in range(rounds):
+        if inlier.sum() < 6:
+            break
+        T = _gauss_newton(T, X[inlier], uv[inlier], inv_s2[inlier], K, huber=k < rounds - 1,
+                          iterations=iterations)
+        p, z = project(T, X, K)
+        chi2 = np.sum((p - uv) ** 2, axis=1) * inv_s2
+        inlier = (z > 0) & (chi2 < CHI2_2DOF)
+        inlier &= np.isfinite(chi2)
+    return T, inlier
+
+
+def pnp_ransac(X: np.ndarray, uv: np.ndarray, K: np.ndarray, threshold_px: float, seed: int,
+               iterations: int = 200) -> tuple[np.ndarray | None, np.ndarray]:
+    """Pose from scratch with RANSAC (AP3P). Returns (T_cam_world or None, inlier (M,) bool)."""
+    inlier = np.zeros(len(X), bool)
+    if len(X) < 6:
+        return None, inlier
+    cv2.setRNGSeed(seed)
+    ok, rvec, tvec, idx = cv2.solvePnPRansac(
+        X.astype(np.float64), uv.astype(np.float64), K, None, iterationsCount=iterations,
+        reprojectionError=threshold_px, confidence=0.999, flags=cv2.SOLVEPNP_AP3P,
+    )
+    if not ok or idx is None:
+        return None, inlier
+    T = np.eye(4)
+    T[:3, :3] = _so3_exp(rvec.ravel())
+    T[:3, 3] = tvec.ravel()
+    inlier[idx.ravel()] = True
+    return T, inlier

@@ -1,0 +1,139 @@
+"""Pose of one frame against the local map: prediction, projection search, refinement, PnP.
+
+The tracker reads the map but never changes it (apart from the visible/found counters that
+point culling needs); it knows nothing of keyframe selection or the backend.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import TrackingConfig
+from ..mapping.map import Map
+from .features import level_sigma
+from .matching import match_brute_force, search_by_projection
+from .pose import pnp_ransac, project, refine_pose
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Outcome of tracking one frame.
+
+    Attributes:
+        T_cam_world: (4, 4) estimated pose, or None when tracking failed.
+        point_ids: (N,) int64 map point matched (as an inlier) to each keypoint, -1 for none.
+        n_matches: matches before refinement; n_inliers: after.
+        used_pnp: whether the PnP RANSAC fallback was needed.
+    """
+
+    T_cam_world: np.ndarray | None
+    point_ids: np.ndarray
+    n_matches: int
+    n_inliers: int
+    used_pnp: bool = False
+
+
+class Tracker:
+    """Tracks frames against a map.
+
+    Args:
+        config: search radii, descriptor thresholds, minimum inliers.
+        K: (3, 3) intrinsics; size: (width, height) in pixels.
+        scale_factor: the pyramid's scale step (a level-l keypoint has sigma scale**l pixels).
+        seed: RNG seed of the PnP RANSAC.
+    """
+
+    def __init__(self, config: TrackingConfig, K: np.ndarray, size: tuple[int, int],
+                 scale_factor: float, seed: int = 0) -> None:
+        self.config = config
+        self.K = K
+        self.size = size
+        self.scale_factor = scale_factor
+        self.seed = seed
+
+    def track(self, the_map: Map, local_ids: np.ndarray, uv: np.ndarray, desc: np.ndarray,
+              octaves: np.ndarray, T_pred: np.ndarray | None) -> TrackResult:
+        """Pose of a frame whose keypoints are ``uv`` (N, 2) undistorted, ``desc`` (N, 32).
+
+        Args:
+            the_map: the current map.
+            local_ids: (P,) ids of the local map points to search for.
+            uv, desc, octaves: the frame's keypoints.
+            T_pred: (4, 4) predicted T_cam_world (motion model), or None to use PnP only.
+        """
+        cfg = self.config
+        n = len(uv)
+        none = TrackResult(None, np.full(n, -1, np.int64), 0, 0)
+        if n < cfg.min_inliers or len(local_ids) < cfg.min_inliers:
+            return none
+        sigma = level_sigma(octaves, self.scale_factor)
+        tree = cKDTree(uv)
+        xyz, pdesc = the_map.xyz[local_ids], the_map.desc[local_ids]
+        pairs, used_pnp, T = np.zeros((0, 2), np.int64), False, T_pred
+        if T_pred is not None:
+            for radius in (cfg.search_radius_px, 2.5 * cfg.search_radius_px):
+                pairs = self._search(T_pred, xyz, pdesc, uv, desc, tree, radius)
+                if len(pairs) >= 2 * cfg.min_inliers:
+                    break
+        n_matches = len(pairs)
+        if len(pairs) < cfg.min_inliers:
+            used_pnp = True
+            T, pairs = self._pnp(xyz, pdesc, uv, desc)
+            n_matches = len(pairs)
+            if T is None:
+                return TrackResult(None, none.point_ids, n_matches, 0, True)
+        T, inl = refine_pose(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]], self.K)
+        if inl.sum() < cfg.min_inliers:
+            return TrackResult(None, none.point_ids, n_matches, int(inl.sum()), used_pnp)
+        # Second pass with the refined pose: a tight radius finds the points the first missed.
+        pairs = self._search(T, xyz, pdesc, uv, desc, tree, cfg.refine_radius_px)
+        if len(pairs) >= cfg.min_inliers:
+            T, inl = refine_pose(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]], self.K)
+        n_inl = int(inl.sum())
+        self._count_visible(the_map, local_ids, T, pairs[inl, 0])
+        if n_inl < cfg.min_inliers:
+            return TrackResult(None, none.point_ids, n_matches, n_inl, used_pnp)
+        point_ids = np.full(n, -1, np.int64)
+        point_ids[pairs[inl, 1]] = local_ids[pairs[inl, 0]]
+        return TrackResult(T, point_ids, n_matches, n_inl, used_pnp)
+
+    def _in_view(self, T: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        proj, z = project(T, xyz, self.K)
+        w, h = self.size
+        ok = (z > 0) & (proj[:, 0] >= 0) & (proj[:, 0] < w) & (proj[:, 1] >= 0) & (proj[:, 1] < h)
+        return proj, ok
+
+    def _search(self, T, xyz, pdesc, uv, desc, tree, radius) -> np.ndarray:
+        proj, ok = self._in_view(T, xyz)
+        idx = np.flatnonzero(ok)
+        pairs = search_by_projection(proj[idx], pdesc[idx], radius, uv, desc,
+                                     self.config.max_hamming, self.config.ratio, tree)
+        pairs[:, 0] = idx[pairs[:, 0]]
+        return pairs
+
+    def _pnp(self, xyz, pdesc, uv, desc) -> tuple[np.ndarray | None, np.ndarray]:
+        pairs = match_brute_force(pdesc, desc, ratio=0.75, max_hamming=self.config.max_hamming)
+        if len(pairs) < self.config.min_inliers:
+            return None, pairs
+        T, inl = pnp_ransac(xyz[pairs[:, 0]], uv[pairs[:, 1]], self.K,
+                            self.config.pnp_reprojection_px, self.seed)
+        if T is None or inl.sum() < self.config.min_inliers:
+            return None, pairs
+        return T, pairs[inl]
+
+    def _count_visible(self, the_map: Map, local_ids, T, found_idx) -> None:
+        _, ok = self._in_view(T, the_map.xyz[local_ids])
+        the_map.visible[local_ids[ok]] += 1
+        the_map.found[local_ids[found_idx]] += 1
+
+    def relocalize(self, the_map: Map, uv: np.ndarray, desc: np.ndarray,
+                   octaves: np.ndarray, n_keyframes: int) -> TrackResult:
+        """Pose from scratch against the points of the last ``n_keyframes`` keyframes."""
+        local_ids = the_map.local_point_ids(n_keyframes)
+        return self.track(the_map, local_ids, uv, desc, octaves, None)

@@ -1,0 +1,90 @@
+"""New map points from a new keyframe and a neighbour: epipolar-constrained matching, then checks.
+
+Only keypoints that observe no point yet are candidates. A pair may match only if the keypoint
+in the new keyframe lies near the epipolar line of its partner (the mask handed to OpenCV's
+brute-force matcher), and a triangulated point is kept only if it is in front of both cameras,
+has enough parallax, and reprojects within the chi-square bound in both views.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from ..config import MappingConfig
+from ..frontend.features import level_sigma
+from ..frontend.initializer import triangulate
+from ..frontend.matching import match_brute_force
+from .map import Keyframe, Map
+
+log = logging.getLogger(__name__)
+
+CHI2_1DOF = 3.841
+CHI2_2DOF = 5.991
+
+
+def fundamental_between(T_cw_a: np.ndarray, T_cw_b: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(3, 3) F with x_a^T F x_b = 0 for pixels of the same point in views a and b."""
+    T_ab = T_cw_a @ np.linalg.inv(T_cw_b)
+    R, t = T_ab[:3, :3], T_ab[:3, 3]
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    K_inv = np.linalg.inv(K)
+    return K_inv.T @ tx @ R @ K_inv
+
+
+def triangulate_pair(the_map: Map, kf_a: Keyframe, kf_b: Keyframe, K: np.ndarray,
+                     config: MappingConfig, scale_factor: float) -> int:
+    """Create points seen by ``kf_a`` (new) and ``kf_b``; returns how many were added."""
+    free_a = np.flatnonzero(kf_a.point_ids < 0)
+    free_b = np.flatnonzero(kf_b.point_ids < 0)
+    if len(free_a) < 8 or len(free_b) < 8:
+        return 0
+    T_a, T_b = kf_a.T_cam_world, kf_b.T_cam_world
+    baseline = np.linalg.norm(kf_a.T_world_cam[:3, 3] - kf_b.T_world_cam[:3, 3])
+    if baseline < 1e-9:
+        return 0
+    uv_a, uv_b = kf_a.uv[free_a], kf_b.uv[free_b]
+    oct_a, oct_b = kf_a.keypoints.octaves[free_a], kf_b.keypoints.octaves[free_b]
+    F = fundamental_between(T_a, T_b, K)
+    lines = np.c_[uv_b, np.ones(len(uv_b))] @ F.T  # (Nb, 3): line in image a
+    num = np.c_[uv_a, np.ones(len(uv_a))] @ lines.T  # (Na, Nb)
+    dist2 = num**2 / (lines[:, 0] ** 2 + lines[:, 1] ** 2 + 1e-12)[None, :]
+    sig2 = level_sigma(oct_a, scale_factor)[:, None] ** 2
+    mask = (dist2 < CHI2_1DOF * sig2).astype(np.uint8)
+    pairs = match_brute_force(kf_a.keypoints.descriptors[free_a], kf_b.keypoints.descriptors[free_b],
+                              ratio=config.triangulation_ratio, max_hamming=config.triangulation_hamming,
+                              mask=mask)
+    if len(pairs) == 0:
+        return 0
+    ia, ib = pairs[:, 0], pairs[:, 1]
+    X = triangulate(K @ T_a[:3], K @ T_b[:3], uv_a[ia], uv_b[ib])
+    good = _check(X, T_a, T_b, uv_a[ia], uv_b[ib], level_sigma(oct_a[ia], scale_factor),
+                  level_sigma(oct_b[ib], scale_factor), K, config)
+    if not good.any():
+        return 0
+    ka, kb = free_a[ia[good]], free_b[ib[good]]
+    ids = the_map.add_points(X[good], kf_a.keypoints.descriptors[ka], kf_a.id, n_obs=2)
+    kf_a.point_ids[ka] = ids
+    kf_b.point_ids[kb] = ids
+    return int(good.sum())
+
+
+def _check(X, T_a, T_b, uv_a, uv_b, sig_a, sig_b, K, config: MappingConfig) -> np.ndarray:
+    finite = np.all(np.isfinite(X), axis=1)
+    X = np.where(finite[:, None], X, 0.0)
+    ok = finite.copy()
+    rays = []
+    for T, uv, sig in ((T_a, uv_a, sig_a), (T_b, uv_b, sig_b)):
+        pc = X @ T[:3, :3].T + T[:3, 3]
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = np.stack([K[0, 0] * pc[:, 0] / z + K[0, 2], K[1, 1] * pc[:, 1] / z + K[1, 2]], 1)
+            err = np.sum((p - uv) ** 2, axis=1) / sig**2
+        ok &= (z > 0) & (err < CHI2_2DOF)
+        centre = -T[:3, :3].T @ T[:3, 3]
+        r = X - centre
+        rays.append(r / np.linalg.norm(r, axis=1, keepdims=True).clip(1e-12))
+    cos_par = np.sum(rays[0] * rays[1], axis=1)
+    ok &= cos_par < np.cos(np.deg2rad(config.min_triangulation_angle_deg))
+    return ok

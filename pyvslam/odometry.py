@@ -1,0 +1,320 @@
+"""VisualOdometry: per frame, detect -> filter -> track -> map -> local bundle adjustment.
+
+One call of :meth:`VisualOdometry.process` per frame. Every expected failure (a black frame,
+too few features, tracking lost) becomes a :class:`~pyvslam.types.TrackState` in the returned
+:class:`FrameResult` and a count in ``counts``; only program errors (a filter returning a wrong
+mask) raise. Non-keyframe poses are stored relative to their reference keyframe, so bundle
+adjustment corrections carry over to them in :meth:`VisualOdometry.trajectory`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .backend.window import local_bundle_adjustment
+from .camera import Camera
+from .config import VOConfig
+from .filters import KeypointFilter, validate_detection_mask, validate_keep_mask
+from .frontend.features import OrbExtractor
+from .frontend.initializer import TwoViewResult, initialize_two_view
+from .frontend.matching import match_brute_force
+from .frontend.tracker import Tracker
+from .mapping.keyframes import cull_recent_points, need_keyframe, reference_tracked
+from .mapping.map import Keyframe, Map, invert
+from .mapping.triangulation import triangulate_pair
+from .types import Frame, Keypoints, TrackState, Trajectory
+
+log = logging.getLogger(__name__)
+
+STAGES = ("detect", "filter", "track", "map", "ba")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What happened to one frame (see the module docstring for the states)."""
+
+    index: int
+    timestamp: float
+    state: TrackState
+    T_world_cam: np.ndarray | None  # (4, 4) at the time the frame was processed
+    n_keypoints: int  # detected, before the filter
+    n_kept: int  # after the filter
+    n_matches: int
+    n_inliers: int
+    n_map_points: int
+    is_keyframe: bool
+    timings_ms: dict[str, float]  # keys: detect, filter, track, map, ba
+    filter_stats: dict | None
+
+
+@dataclass
+class _Pending:
+    """The first view of a two-view initialization."""
+
+    index: int
+    timestamp: float
+    keypoints: Keypoints
+    uv: np.ndarray
+
+
+@dataclass
+class _Outcome:
+    state: TrackState
+    T_world_cam: np.ndarray | None = None
+    n_matches: int = 0
+    n_inliers: int = 0
+    is_keyframe: bool = False
+
+
+class VisualOdometry:
+    """Monocular ORB visual odometry with a keypoint-filter hook.
+
+    Args:
+        camera: intrinsics of the sequence.
+        config: all settings (defaults when None).
+        keypoint_filter: called on every frame after detection, before matching.
+        seed: seeds every random choice (OpenCV RANSAC), so a run is repeatable bit for bit.
+    """
+
+    def __init__(self, camera: Camera, config: VOConfig | None = None,
+                 keypoint_filter: KeypointFilter | None = None, seed: int = 0) -> None:
+        self.camera = camera
+        self.config = config or VOConfig()
+        self.keypoint_filter = keypoint_filter
+        self.seed = seed
+        self.K = camera.K
+        self._extractor = OrbExtractor(self.config.features)
+        self._tracker = Tracker(self.config.tracking, self.K, (camera.width, camera.height),
+                                self.config.features.scale_factor, seed)
+        self.map: Map | None = None
+        self.breaks: list[dict] = []
+        self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
+        self.counts.update(relocalizations=0, reinitializations=0)
+        self._pending: _Pending | None = None
+        self._keyframes: list[Keyframe] = []  # every keyframe of every map, in order
+        self._records: list[tuple[float, Keyframe, np.ndarray]] = []  # (t, ref kf, T_kf_cam)
+        self._T_cw_last: np.ndarray | None = None
+        self._velocity: np.ndarray | None = None  # T_cam_now_cam_prev, per frame
+        self._last_ids = np.zeros(0, np.int64)
+        self._ref_kf: Keyframe | None = None
+        self._frames_since_kf = 0
+        self._lost = 0
+        self._anchor: np.ndarray | None = None  # where a new map starts after a loss
+
+    # ---- per frame ----------------------------------------------------------------------
+    def process(self, frame: Frame) -> FrameResult:
+        """Estimate the pose of one frame; never raises for an expected per-frame failure."""
+        timings = dict.fromkeys(STAGES, 0.0)
+        t0 = time.perf_counter()
+        kps = self._detect(frame.image)
+        timings["detect"] = _ms(t0)
+        n_detected = len(kps)
+        t0 = time.perf_counter()
+        kps, stats = self._filter(frame.image, kps)
+        timings["filter"] = _ms(t0)
+        uv = self.camera.undistort_points(kps.points_xy)
+        if len(kps) < self.config.features.min_keypoints:
+            out = _Outcome(TrackState.NOT_INITIALIZED if self.map is None else TrackState.LOST)
+            if self.map is not None:
+                self._mark_lost()
+        elif self.map is None:
+            t0 = time.perf_counter()
+            out = self._initialize(frame, kps, uv)
+            timings["map"] = _ms(t0)
+        else:
+            out = self._track(frame, kps, uv, timings)
+        self.counts[out.state.name] += 1
+        return FrameResult(
+            index=frame.index, timestamp=frame.timestamp, state=out.state,
+            T_world_cam=out.T_world_cam, n_keypoints=n_detected, n_kept=len(kps),
+            n_matches=out.n_matches, n_inliers=out.n_inliers,
+            n_map_points=self.map.n_points if self.map is not None else 0,
+            is_keyframe=out.is_keyframe, timings_ms=timings, filter_stats=stats,
+        )
+
+    def _detect(self, image: np.ndarray) -> Keypoints:
+        mask = None
+        flt = self.keypoint_filter
+        if flt is not None and self.config.features.use_detection_mask and hasattr(flt, "detection_mask"):
+            mask = validate_detection_mask(flt, flt.detection_mask(image), image.shape)
+        if image.std() < 1.0:  # blank frame: nothing to detect, and ORB would only find noise
+            return Keypoints.empty()
+        return self._extractor.detect(image, mask)
+
+    def _filter(self, image: np.ndarray, kps: Keypoints) -> tuple[Keypoints, dict | None]:
+        flt = self.keypoint_filter
+        if flt is None:
+            return kps, None
+        keep = validate_keep_mask(flt, flt.keep(image, kps.points_xy, kps.sizes), len(kps))
+        stats = flt.stats() if hasattr(flt, "stats") else None
+        return kps.subset(keep), stats
+
+    # ---- initialization -----------------------------------------------------------------
+    def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
+        cfg = self.config.init
+        state = TrackState.NOT_INITIALIZED if not self._keyframes else TrackState.LOST
+        ref = self._pending
+        if ref is None or frame.index - ref.index > cfg.max_frames_apart:
+            self._pending = _Pending(frame.index, frame.timestamp, kps, uv)
+            return _Outcome(state)
+        pairs = match_brute_force(ref.keypoints.descriptors, kps.descriptors, ratio=cfg.match_ratio,
+                                  max_hamming=self.config.tracking.max_hamming)
+        if len(pairs) < cfg.min_matches:
+            self._pending = _Pending(frame.index, frame.timestamp, kps, uv)
+            return _Outcome(state, n_matches=len(pairs))
+        res = initialize_two_view(ref.uv[pairs[:, 0]], uv[pairs[:, 1]], self.K, cfg, self.seed)
+        if not isinstance(res, TwoViewResult):
+            log.debug("frame %d: initialization with frame %d rejected: %s", frame.index,
+                      ref.index, res.reason)
+            return _Outcome(state, n_matches=len(pairs))
+        T_wc = self._build_map(ref, frame, kps, uv, pairs[res.match_index], res)
+        first = not self.breaks
+        log.info("initialized (%s) on frames %d and %d with %d points", res.model, ref.index,
+                 frame.index, self.map.n_points)
+        return _Outcome(TrackState.OK if first else TrackState.REINITIALIZED, T_wc,
+                        len(pairs), len(res.match_index), True)
+
+    def _build_map(self, ref: _Pending, frame: Frame, kps: Keypoints, uv: np.ndarray,
+                   pairs: np.ndarray, res: TwoViewResult) -> np.ndarray:
+        """Start a map from an accepted two-view result; returns the second view's T_world_cam."""
+        scale = 1.0 / np.median(res.points_cam1[:, 2])  # median depth 1 in a fresh map
+        anchor = self._anchor if self._anchor is not None else np.eye(4)
+        T_c2c1 = res.T_cam2_cam1.copy()
+        T_c2c1[:3, 3] *= scale
+        X = res.points_cam1 * scale @ anchor[:3, :3].T + anchor[:3, 3]
+        self.map = the_map = Map()
+        ids = the_map.add_points(X, ref.keypoints.descriptors[pairs[:, 0]], 0, n_obs=0)
+        pid1 = np.full(len(ref.keypoints), -1, np.int64)
+        pid1[pairs[:, 0]] = ids
+        pid2 = np.full(len(kps), -1, np.int64)
+        pid2[pairs[:, 1]] = ids
+        kf1 = the_map.add_keyframe(ref.index, ref.timestamp, anchor, ref.keypoints, ref.uv, pid1)
+        kf2 = the_map.add_keyframe(frame.index, frame.timestamp, anchor @ invert(T_c2c1), kps, uv,
+                                   pid2)
+        if self.config.backend.enabled:
+            local_bundle_adjustment(the_map, self.K, self.config.backend,
+                                    self.config.features.scale_factor, n_fixed=1)
+        self._keyframes += [kf1, kf2]
+        self._records += [(ref.timestamp, kf1, np.eye(4)), (frame.timestamp, kf2, np.eye(4))]
+        gap = max(frame.index - ref.index, 1)
+        self._velocity = _fraction(kf2.T_cam_world @ kf1.T_world_cam, 1.0 / gap)
+        self._T_cw_last = kf2.T_cam_world
+        self._last_ids = pid2
+        self._ref_kf, self._frames_since_kf, self._lost, self._pending = kf2, 0, 0, None
+        return kf2.T_world_cam.copy()
+
+    # ---- tracking -----------------------------------------------------------------------
+    def _track(self, frame: Frame, kps: Keypoints, uv: np.ndarray, timings: dict) -> _Outcome:
+        the_map = self.map
+        t0 = time.perf_counter()
+        local = the_map.local_point_ids(self.config.mapping.local_keyframes)
+        last = self._last_ids[self._last_ids >= 0]
+        local = np.union1d(local, last[the_map.alive[last]])
+        if self._lost == 0:
+            T_pred = self._T_cw_last if self._velocity is None else self._velocity @ self._T_cw_last
+            res = self._tracker.track(the_map, local, uv, kps.descriptors, kps.octaves, T_pred)
+        else:
+            res = self._tracker.relocalize(the_map, uv, kps.descriptors, kps.octaves,
+                                           self.config.tracking.relocalize_keyframes)
+        timings["track"] = _ms(t0)
+        if res.T_cam_world is None:
+            return self._on_lost(frame, kps, uv, res.n_matches, res.n_inliers)
+        state = TrackState.OK if self._lost == 0 else TrackState.RELOCALIZED
+        if self._lost:
+            self.counts["relocalizations"] += 1
+        T_cw = res.T_cam_world
+        self._velocity = T_cw @ invert(self._T_cw_last) if self._lost == 0 else None
+        self._T_cw_last, self._last_ids, self._lost = T_cw, res.point_ids, 0
+        self._frames_since_kf += 1
+        t0 = time.perf_counter()
+        is_kf = need_keyframe(res.n_inliers, reference_tracked(the_map, self._ref_kf),
+                              self._frames_since_kf, self.config.mapping)
+        T_wc = invert(T_cw)
+        if is_kf:
+            kf = self._insert_keyframe(frame, kps, uv, T_wc, res.point_ids, timings)
+            self._records.append((frame.timestamp, kf, np.eye(4)))
+        else:
+            self._records.append((frame.timestamp, self._ref_kf, self._ref_kf.T_cam_world @ T_wc))
+        timings["map"] = _ms(t0) - timings["ba"]
+        return _Outcome(state, T_wc, res.n_matches, res.n_inliers, is_kf)
+
+    def _insert_keyframe(self, frame: Frame, kps: Keypoints, uv: np.ndarray, T_wc: np.ndarray,
+                         point_ids: np.ndarray, timings: dict) -> Keyframe:
+        cfg = self.config.mapping
+        the_map = self.map
+        kf = the_map.add_keyframe(frame.index, frame.timestamp, T_wc, kps, uv, point_ids)
+        neighbours = the_map.recent_keyframes(cfg.triangulation_neighbours + 1)[:-1]
+        for other in reversed(neighbours):
+            triangulate_pair(the_map, kf, other, self.K, cfg, self.config.features.scale_factor)
+        cull_recent_points(the_map, kf.id, cfg)
+        if self.config.backend.enabled:
+            t0 = time.perf_counter()
+            local_bundle_adjustment(the_map, self.K, self.config.backend,
+                                    self.config.features.scale_factor)
+            timings["ba"] = _ms(t0)
+            self._T_cw_last = kf.T_cam_world
+        the_map.release_old_keyframes(cfg.keep_keyframes)
+        self._keyframes.append(kf)
+        self._last_ids = kf.point_ids
+        self._ref_kf, self._frames_since_kf = kf, 0
+        return kf
+
+    def _mark_lost(self) -> None:
+        self._lost += 1
+        self._velocity = None
+
+    def _on_lost(self, frame: Frame, kps: Keypoints, uv: np.ndarray, n_matches: int,
+                 n_inliers: int) -> _Outcome:
+        self._mark_lost()
+        if self._lost > self.config.tracking.lost_frames_before_reinit:
+            self.breaks.append({"frame": frame.index, "reason": f"lost for {self._lost - 1} frames"})
+            self.counts["reinitializations"] += 1
+            log.info("frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1)
+            self._anchor = invert(self._T_cw_last)
+            self.map, self._pending, self._lost = None, None, 0
+            self._initialize(frame, kps, uv)
+        return _Outcome(TrackState.LOST, None, n_matches, n_inliers)
+
+    # ---- results ------------------------------------------------------------------------
+    def trajectory(self) -> Trajectory:
+        """Every posed frame with its final estimate, in time order."""
+        if not self._records:
+            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
+        order = sorted(range(len(self._records)), key=lambda i: self._records[i][0])
+        t = np.array([self._records[i][0] for i in order])
+        T = np.stack([self._records[i][1].T_world_cam @ self._records[i][2] for i in order])
+        return Trajectory(t, T)
+
+    def keyframe_trajectory(self) -> Trajectory:
+        """The poses of all keyframes, in time order."""
+        kfs = sorted(self._keyframes, key=lambda kf: kf.timestamp)
+        if not kfs:
+            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
+        return Trajectory(np.array([kf.timestamp for kf in kfs]),
+                          np.stack([kf.T_world_cam for kf in kfs]))
+
+    def map_points(self) -> np.ndarray:
+        """(N, 3) float64 world points of the current map."""
+        if self.map is None:
+            return np.zeros((0, 3))
+        return self.map.xyz[self.map.point_ids()].copy()
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1000.0
+
+
+def _fraction(T: np.ndarray, f: float) -> np.ndarray:
+    """The rigid motion ``T`` scaled to fraction ``f`` (rotation angle and translation)."""
+    import cv2
+
+    rvec, _ = cv2.Rodrigues(T[:3, :3])
+    R, _ = cv2.Rodrigues(rvec * f)
+    out = np.eye(4)
+    out[:3, :3] = R
+    out[:3, 3] = T[:3, 3] * f
+    return out
