@@ -230,6 +230,9 @@ def _optimize(
     params.setMaxIterations(max_iterations)
     params.setRelativeErrorTol(_ERROR_TOL)
     params.setAbsoluteErrorTol(_ERROR_TOL)
+    # Measured on the benchmark window: sequential Cholesky is 2-3x faster than the default
+    # multifrontal one for this shape (many 3-dof points, a handful of poses).
+    params.setLinearSolverType("SEQUENTIAL_CHOLESKY")
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     initial = graph.error(values)
     result = optimizer.optimize()

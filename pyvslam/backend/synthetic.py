@@ -74,6 +74,7 @@ def make_window(
     trans_m: float = 0.02,
     point_m: float = 0.02,
     single_view: int = 0,
+    noise_px: float = 1.0,
 ) -> SyntheticWindow:
     """A random window: ``n_kf`` cameras, ``n_points`` points 4-10 m ahead.
 
@@ -81,10 +82,13 @@ def make_window(
         seed: the random generator's seed; the same seed gives the same window.
         n_kf, n_points: window size.
         obs_per_point: mean observations per point (each point keeps at least two views).
-        outlier_ratio: share of observations replaced by a pixel at least 20 sigma away.
+        outlier_ratio: share of observations moved 5 to 50 sigma away from the truth (some
+            pass the 8-sigma gate, and must be caught after optimization).
         n_fixed: the first ``n_fixed`` keyframes are anchors (unperturbed).
         rot_deg, trans_m, point_m: standard deviations of the initial-estimate perturbation.
         single_view: the last ``single_view`` points are seen by one keyframe only.
+        noise_px: pixel noise standard deviation at octave 0 (``sigma`` scales it per octave;
+            the problem's ``obs_sigma`` stays ``1.2 ** octave``).
 
     Returns:
         The window and its truth.
@@ -103,10 +107,10 @@ def make_window(
     octave = rng.choice(8, size=len(kf), p=_octave_weights())
     sigma = 1.2**octave
     uv_true = project(K_DEFAULT, T_true, X_true, kf, pt)
-    uv = uv_true + rng.normal(0.0, 1.0, uv_true.shape) * sigma[:, None]
+    uv = uv_true + rng.normal(0.0, noise_px, uv_true.shape) * sigma[:, None]
     outlier = rng.random(len(kf)) < outlier_ratio
     angle = rng.uniform(0, 2 * np.pi, outlier.sum())
-    radius = sigma[outlier] * rng.uniform(20.0, 60.0, outlier.sum())
+    radius = sigma[outlier] * rng.uniform(5.0, 50.0, outlier.sum())
     uv[outlier] = uv_true[outlier] + radius[:, None] * np.c_[np.cos(angle), np.sin(angle)]
 
     fixed = np.arange(n_kf) < n_fixed
