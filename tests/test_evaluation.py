@@ -202,6 +202,8 @@ def test_bad_arguments_and_mismatched_formats(tmp_path):
     gt = curve_trajectory(10)
     with pytest.raises(ConfigError, match="align must be one of sim3, se3, none"):
         evaluate(gt, gt, align="sim(3)")
+    with pytest.raises(ConfigError, match="max diff must be a time in seconds >= 0; got -0.1"):
+        evaluate(gt, gt, max_diff=-0.1)
     pio.write_tum(tmp_path / "gt.tum", gt)
     pio.write_kitti(tmp_path / "est.kitti", gt)
     pio.write_kitti(tmp_path / "short.kitti", gt.subset(np.arange(8)))

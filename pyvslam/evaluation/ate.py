@@ -127,13 +127,15 @@ def evaluate(
         est_name, gt_name: how error messages name the two trajectories (file paths).
 
     Raises:
-        ConfigError: an unknown ``align``.
+        ConfigError: an unknown ``align`` or a negative ``max_diff``.
         EvaluationError: fewer than 3 associated poses, or a degenerate trajectory.
     """
     from evo.core import geometry, sync
 
     if align not in ALIGNMENTS:
         raise ConfigError(f"align must be one of {', '.join(ALIGNMENTS)}; got {align!r}")
+    if not max_diff >= 0.0:
+        raise ConfigError(f"max diff must be a time in seconds >= 0; got {max_diff}")
     evo_gt, evo_est = _associate(est, gt, max_diff, est_name, gt_name, sync)
     scale = 1.0
     if align != "none":
