@@ -1,0 +1,159 @@
+"""Where the runs of an ablation execute: in this process, in worker processes, or on Ray.
+
+An executor takes job payloads (plain dicts, so they pickle anywhere) and a function that turns
+one payload into an outcome dict, and yields ``(payload, outcome)`` as runs finish, in any order.
+The function never raises for a failed run (it returns a ``"failed"`` outcome); an executor turns
+what the function cannot report itself (a worker process that died, a lost Ray task) into a
+``"failed"`` outcome too, so one bad run never stops the others. A Ctrl-C is not a failure: it
+propagates, and the runs it interrupted are repeated on resume.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from ..errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+Payload = dict[str, Any]
+JobFn = Callable[[Payload], dict[str, Any]]
+EXECUTORS = ("process", "serial", "ray")
+RAY_RETRIES = 2  # Ray re-runs a task whose worker died; after that it is a failed run
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+def crash_outcome(payload: Payload, error: BaseException | str) -> dict[str, Any]:
+    """The outcome of a run whose worker could not report one itself."""
+    text = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
+    return {"status": "failed", "error": text, "sequence": payload["sequence"],
+            "filter": payload["label"], "run": payload["run"], "seed": payload["seed"]}
+
+
+def _init_worker() -> None:
+    """One thread per worker process: the parallelism is across runs, not inside one."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def run_serial(payloads: list[Payload], fn: JobFn) -> Iterator[tuple[Payload, dict[str, Any]]]:
+    """Each run in this process, one after the other (for debugging and tests)."""
+    for payload in payloads:
+        yield payload, fn(payload)
+
+
+def run_processes(payloads: list[Payload], fn: JobFn, jobs: int
+                  ) -> Iterator[tuple[Payload, dict[str, Any]]]:
+    """Runs in ``jobs`` spawned worker processes; a worker that dies fails only its own run.
+
+    A broken pool cannot say which run killed it, so the runs it took down are each run again
+    alone in a fresh worker: there, a death is certainly the run's own, and it is recorded.
+
+    Args:
+        payloads: the runs.
+        fn: a picklable (module-level) function; it is imported again in each worker.
+        jobs: number of worker processes.
+    """
+    # Set before the workers start, so numpy/numba in them start single-threaded.
+    for name in _THREAD_VARS:
+        os.environ.setdefault(name, "1")
+    broken: list[Payload] = []
+    yield from _pool_round(payloads, fn, jobs, broken)
+    for payload in broken:
+        alone: list[Payload] = []
+        yield from _pool_round([payload], fn, 1, alone)
+        if alone:
+            yield payload, crash_outcome(payload, "the worker process died during this run")
+
+
+def _pool_round(payloads: list[Payload], fn: JobFn, jobs: int, broken: list[Payload]
+                ) -> Iterator[tuple[Payload, dict[str, Any]]]:
+    """One pool over ``payloads``; runs lost to a broken pool are appended to ``broken``."""
+    pool = ProcessPoolExecutor(max_workers=max(1, jobs), initializer=_init_worker,
+                               mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures: dict[Future, Payload] = {pool.submit(fn, p): p for p in payloads}
+        while futures:
+            done, _ = wait(list(futures), return_when=FIRST_COMPLETED)
+            for fut in done:
+                payload = futures.pop(fut)
+                try:
+                    outcome = fut.result()
+                except BrokenProcessPool:
+                    broken.append(payload)
+                    continue
+                except Exception as exc:  # e.g. an outcome that would not pickle
+                    outcome = crash_outcome(payload, exc)
+                yield payload, outcome
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def run_ray(payloads: list[Payload], fn: JobFn, jobs: int, address: str | None
+            ) -> Iterator[tuple[Payload, dict[str, Any]]]:
+    """Runs as Ray tasks, one CPU each, on a local instance or the cluster at ``address``.
+
+    The tasks write their run folders themselves, so on a cluster the ablation folder must be
+    on a file system every node sees (the same path everywhere).
+    """
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            "--executor ray needs Ray, which is not installed; "
+            "install the extra: pip install 'pyvslam[distributed]'"
+        ) from None
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if address is None:
+            kwargs["num_cpus"] = max(1, jobs)
+        ray.init(address=address, **kwargs)
+    refs: dict[Any, Payload] = {}
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(fn)
+        refs = {remote.remote(p): p for p in payloads}
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1)
+            for ref in done:
+                payload = refs.pop(ref)
+                try:
+                    outcome = ray.get(ref)
+                except Exception as exc:  # ray.exceptions.RayError and subclasses
+                    outcome = crash_outcome(payload, exc)
+                yield payload, outcome
+    except BaseException:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def execute(payloads: list[Payload], fn: JobFn, executor: str = "process", jobs: int = 1,
+            address: str | None = None) -> Iterator[tuple[Payload, dict[str, Any]]]:
+    """Dispatch to the executor named ``executor`` (``process``, ``serial`` or ``ray``).
+
+    ``process`` with ``jobs == 1`` runs in this process: no worker start-up for one lane.
+    """
+    if executor not in EXECUTORS:
+        raise ConfigError(f"unknown executor {executor!r}; use one of {', '.join(EXECUTORS)}")
+    if jobs < 1:
+        raise ConfigError(f"--jobs must be at least 1, got {jobs}")
+    if address is not None and executor != "ray":
+        raise ConfigError("--address is for --executor ray only")
+    if executor == "ray":
+        return run_ray(payloads, fn, jobs, address)
+    if executor == "serial" or jobs == 1:
+        return run_serial(payloads, fn)
+    return run_processes(payloads, fn, jobs)
