@@ -222,18 +222,33 @@ def _build(
     return graph, values
 
 
+_OPTIMIZERS = {
+    "lm": (gtsam.LevenbergMarquardtParams, gtsam.LevenbergMarquardtOptimizer),
+    "dogleg": (gtsam.DoglegParams, gtsam.DoglegOptimizer),
+    "gauss-newton": (gtsam.GaussNewtonParams, gtsam.GaussNewtonOptimizer),
+}
+
+
 def _optimize(
-    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    max_iterations: int,
+    method: str = "lm",
+    linear_solver: str = "SEQUENTIAL_CHOLESKY",
 ) -> tuple[gtsam.Values, int, float, float]:
-    """Run LM; returns the values, iterations, and the error before and after."""
-    params = gtsam.LevenbergMarquardtParams()
+    """Run the optimizer; returns the values, iterations, and the error before and after.
+
+    ``method`` and ``linear_solver`` exist for benchmarks/bench_ba.py, which compares them;
+    the defaults are the measured best. Sequential Cholesky was 2-3x faster than gtsam's
+    default multifrontal one on the benchmark window (many 3-dof points, a few poses).
+    """
+    params_type, optimizer_type = _OPTIMIZERS[method]
+    params = params_type()
     params.setMaxIterations(max_iterations)
     params.setRelativeErrorTol(_ERROR_TOL)
     params.setAbsoluteErrorTol(_ERROR_TOL)
-    # Measured on the benchmark window: sequential Cholesky is 2-3x faster than the default
-    # multifrontal one for this shape (many 3-dof points, a handful of poses).
-    params.setLinearSolverType("SEQUENTIAL_CHOLESKY")
-    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    params.setLinearSolverType(linear_solver)
+    optimizer = optimizer_type(graph, values, params)
     initial = graph.error(values)
     result = optimizer.optimize()
     return result, optimizer.iterations(), initial, graph.error(result)
