@@ -1,5 +1,5 @@
-"""The backend: local bundle adjustment in GTSAM, behind numpy types."""
+"""The backend: local bundle adjustment in GTSAM (behind numpy types) and window selection.
 
-from .bundle_adjustment import BAProblem, BAResult, bundle_adjust
-
-__all__ = ["BAProblem", "BAResult", "bundle_adjust"]
+``from pyvslam.backend.bundle_adjustment import BAProblem, BAResult, bundle_adjust``; the
+package itself imports nothing, so that gtsam is loaded only when bundle adjustment runs.
+"""
