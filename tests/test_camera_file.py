@@ -79,7 +79,13 @@ def test_old_spelling_without_k3_or_fps(tmp_path):
 
 def test_demo_camera_file(repo_root):
     cam = read_camera_file(repo_root / "data" / "demo" / "kitti07" / "camera.yaml")
-    assert (cam.width, cam.height, cam.fx, cam.cx, cam.cy) == (1226, 370, 707.0912, 601.8873, 183.1104)
+    assert (cam.width, cam.height, cam.fx, cam.cx, cam.cy) == (
+        1226,
+        370,
+        707.0912,
+        601.8873,
+        183.1104,
+    )
 
 
 def replace_line(text: str, key: str, new: str) -> str:

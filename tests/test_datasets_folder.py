@@ -53,8 +53,9 @@ def test_demo_clip_is_the_default():
 def test_demo_matches_kitti07_ground_truth(shared_data):
     demo = open_sequence("demo")
     kitti = open_sequence("KITTI/07", data_root=shared_data)
-    np.testing.assert_allclose(demo.ground_truth.positions, kitti.ground_truth.positions[:100],
-                               atol=2e-6)
+    np.testing.assert_allclose(
+        demo.ground_truth.positions, kitti.ground_truth.positions[:100], atol=2e-6
+    )
     np.testing.assert_allclose(demo.timestamps, kitti.timestamps[:100], atol=1e-6)
 
 
@@ -129,8 +130,9 @@ def test_video_sequence(tmp_path):
     seq = open_sequence(video=video)
     assert seq.family == "video" and len(seq) == 8
     np.testing.assert_allclose(seq.timestamps, np.arange(8) / 15.0)  # the container's fps
+
     def which(i: int) -> int:  # frame i is flat gray 20*i, give or take MJPG rounding
-        return int(round(seq.frame(i).image.mean() / 20))
+        return round(seq.frame(i).image.mean() / 20)
 
     assert [which(i) for i in range(8)] == list(range(8))
     assert which(2) == 2  # seeking back

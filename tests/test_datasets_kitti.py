@@ -75,8 +75,10 @@ def test_no_poses_means_no_ground_truth(tmp_path):
 def test_missing_sequence_message(tmp_path):
     with pytest.raises(DatasetError) as info:
         open_sequence("KITTI/07", data_root=tmp_path)
-    assert str(info.value).startswith(f"image_0 not found in {tmp_path}/KITTI/sequences/07; run "
-                                      "`python -m pyvslam download KITTI/07`")
+    assert str(info.value).startswith(
+        f"image_0 not found in {tmp_path}/KITTI/sequences/07; run "
+        "`python -m pyvslam download KITTI/07`"
+    )
 
 
 def test_fewer_poses_than_frames(tmp_path):

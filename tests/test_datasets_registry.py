@@ -20,8 +20,15 @@ from pyvslam.errors import DatasetError
 
 
 @pytest.mark.parametrize(
-    "typed", ["TUM/fre1_room", "TUM/fr1_room", "TUM/freiburg1_room",
-              "TUM/rgbd_dataset_freiburg1_room", "tum/FR1_room", " TUM/fr1_room/ "]
+    "typed",
+    [
+        "TUM/fre1_room",
+        "TUM/fr1_room",
+        "TUM/freiburg1_room",
+        "TUM/rgbd_dataset_freiburg1_room",
+        "tum/FR1_room",
+        " TUM/fr1_room/ ",
+    ],
 )
 def test_tum_aliases(typed):
     assert canonical_name(typed) == "TUM/fr1_room"
@@ -32,8 +39,10 @@ def test_other_names():
     assert canonical_name("KITTI/7") == "KITTI/07" == canonical_name("kitti/07")
     assert canonical_name("KITTI/21") == "KITTI/21"
     assert canonical_name("demo") == "demo" == canonical_name("demo/kitti07")
-    assert canonical_name("TUM/fre3_long_office_household_sparse") == \
-        "TUM/fr3_long_office_household_sparse"
+    assert (
+        canonical_name("TUM/fre3_long_office_household_sparse")
+        == "TUM/fr3_long_office_household_sparse"
+    )
     assert canonical_name("TUM/my_own_recording") == "TUM/my_own_recording"
     for bad in ("KITTI/22", "KITTI/abc", "EuRoC/MH_01", "fr1_room"):
         with pytest.raises(DatasetError):
@@ -44,18 +53,29 @@ def test_registry_lists_every_sequence():
     names = list_registered()
     assert len(names) == len(set(names)) == 9 + 18 + 20 + 22 + 1
     assert sum(len(v) for v in TUM_SEQUENCES.values()) == 47
-    for name in ("TUM/fr1_room", "TUM/fr2_360_hemisphere", "TUM/fr2_large_with_loop",
-                 "TUM/fr3_long_office_household", "TUM/fr3_walking_xyz", "KITTI/00", "KITTI/21",
-                 "demo"):
+    for name in (
+        "TUM/fr1_room",
+        "TUM/fr2_360_hemisphere",
+        "TUM/fr2_large_with_loop",
+        "TUM/fr3_long_office_household",
+        "TUM/fr3_walking_xyz",
+        "KITTI/00",
+        "KITTI/21",
+        "demo",
+    ):
         assert name in names
     assert all(canonical_name(n) == n for n in names)
 
 
 def test_archive_urls():
-    assert tum_archive_url("TUM/fre1_room") == \
-        "https://cvg.cit.tum.de/rgbd/dataset/freiburg1/rgbd_dataset_freiburg1_room.tgz"
-    assert tum_archive_url("TUM/fr3_sitting_xyz", "http://mirror.example/tum/") == \
-        "http://mirror.example/tum/freiburg3/rgbd_dataset_freiburg3_sitting_xyz.tgz"
+    assert (
+        tum_archive_url("TUM/fre1_room")
+        == "https://cvg.cit.tum.de/rgbd/dataset/freiburg1/rgbd_dataset_freiburg1_room.tgz"
+    )
+    assert (
+        tum_archive_url("TUM/fr3_sitting_xyz", "http://mirror.example/tum/")
+        == "http://mirror.example/tum/freiburg3/rgbd_dataset_freiburg3_sitting_xyz.tgz"
+    )
 
 
 def test_sequence_paths():
@@ -74,11 +94,20 @@ def test_resolve_data_root(monkeypatch, tmp_path):
 
 def test_scan_shared_data(shared_data):
     found = {i.name: i for i in scan(shared_data) if i.exists}
-    assert set(found) == {"KITTI/06", "KITTI/07", "demo", "TUM/fr2_desk_sparse",
-                          "TUM/fr3_long_office_household_sparse"}
+    assert set(found) == {
+        "KITTI/06",
+        "KITTI/07",
+        "demo",
+        "TUM/fr2_desk_sparse",
+        "TUM/fr3_long_office_household_sparse",
+    }
     assert {n: i.frames for n, i in found.items()} == {
-        "KITTI/06": 51, "KITTI/07": 160, "demo": 100, "TUM/fr2_desk_sparse": 20,
-        "TUM/fr3_long_office_household_sparse": 17}
+        "KITTI/06": 51,
+        "KITTI/07": 160,
+        "demo": 100,
+        "TUM/fr2_desk_sparse": 20,
+        "TUM/fr3_long_office_household_sparse": 17,
+    }
     assert not found["TUM/fr2_desk_sparse"].registered and found["KITTI/07"].registered
     # KITTI 07: 160 PNGs of about 0.25 MB each, plus its poses file
     assert 30 < found["KITTI/07"].megabytes < 50

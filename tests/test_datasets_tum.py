@@ -63,15 +63,20 @@ def test_fr2_shared_clip_without_ground_truth(shared_data):
 
 
 def test_aliases_open_the_same_folder(shared_data):
-    names = ["TUM/fre3_long_office_household_sparse", "TUM/freiburg3_long_office_household_sparse",
-             f"TUM/{FR3}", "tum/fr3_long_office_household_sparse"]
+    names = [
+        "TUM/fre3_long_office_household_sparse",
+        "TUM/freiburg3_long_office_household_sparse",
+        f"TUM/{FR3}",
+        "tum/fr3_long_office_household_sparse",
+    ]
     folders = {open_sequence(n, data_root=shared_data).folder for n in names}
     assert folders == {shared_data / "TUM" / FR3}
 
 
 def test_wider_time_tolerance_keeps_every_image(shared_data):
-    seq = open_sequence("TUM/fr3_long_office_household_sparse", data_root=shared_data,
-                        max_time_diff=0.1)
+    seq = open_sequence(
+        "TUM/fr3_long_office_household_sparse", data_root=shared_data, max_time_diff=0.1
+    )
     assert len(seq.ground_truth) == 17
 
 
@@ -80,10 +85,13 @@ def test_read_tum_trajectory_rotation(tmp_path):
     s = np.sqrt(0.5)  # 90 degrees about z
     path.write_text(f"# comment\n1.0 1 2 3 0 0 {s} {s}\n\n2.0 4 5 6 0 0 0 2\n")
     traj = read_tum_trajectory(path)
-    np.testing.assert_allclose(traj.T_world_cam[0, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
-                               atol=1e-12)
-    np.testing.assert_allclose(traj.T_world_cam[1], np.diag([1.0, 1, 1, 1]) + np.pad(
-        np.array([[4.0], [5], [6]]), ((0, 1), (3, 0))))
+    np.testing.assert_allclose(
+        traj.T_world_cam[0, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12
+    )
+    np.testing.assert_allclose(
+        traj.T_world_cam[1],
+        np.diag([1.0, 1, 1, 1]) + np.pad(np.array([[4.0], [5], [6]]), ((0, 1), (3, 0))),
+    )
     np.testing.assert_array_equal(traj.timestamps, [1.0, 2.0])
 
 

@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from pyvslam.cli import main as cli_main
-from pyvslam.datasets import open_sequence
-from pyvslam.datasets import registry
+from pyvslam.datasets import open_sequence, registry
 from pyvslam.datasets.download import download
 from pyvslam.errors import DownloadError
 
@@ -53,7 +52,7 @@ ARCHIVE = build_archive()
 class Handler(BaseHTTPRequestHandler):
     """Serves ``server.payload`` at ARCHIVE_PATH; honours Range unless ``server.mode`` says."""
 
-    def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+    def do_GET(self) -> None:  # the name http.server calls
         server = self.server
         server.requests.append(self.headers.get("Range"))
         if self.path != ARCHIVE_PATH:
@@ -103,8 +102,13 @@ def leftovers(root: Path) -> list[str]:
 
 
 def test_full_download_then_open(tmp_path, server):
-    folder = download("TUM/fre1_xyz", data_root=tmp_path, base_url=server.base_url,
-                      sha256=hashlib.sha256(ARCHIVE).hexdigest(), progress=False)
+    folder = download(
+        "TUM/fre1_xyz",
+        data_root=tmp_path,
+        base_url=server.base_url,
+        sha256=hashlib.sha256(ARCHIVE).hexdigest(),
+        progress=False,
+    )
     assert folder == tmp_path / "TUM" / FOLDER
     assert leftovers(tmp_path) == [FOLDER]  # no .part, no temporary folder
     assert server.requests == [None] and server.sent == len(ARCHIVE)
@@ -119,8 +123,13 @@ def test_resume_from_truncated_part(tmp_path, server):
     (tmp_path / "TUM").mkdir()
     keep = len(ARCHIVE) // 3
     (tmp_path / "TUM" / f"{FOLDER}.tgz.part").write_bytes(ARCHIVE[:keep])
-    download("TUM/fr1_xyz", data_root=tmp_path, base_url=server.base_url,
-             sha256=hashlib.sha256(ARCHIVE).hexdigest(), progress=False)
+    download(
+        "TUM/fr1_xyz",
+        data_root=tmp_path,
+        base_url=server.base_url,
+        sha256=hashlib.sha256(ARCHIVE).hexdigest(),
+        progress=False,
+    )
     assert server.requests == [f"bytes={keep}-"]
     assert server.sent == len(ARCHIVE) - keep  # only the missing bytes came over
     assert len(open_sequence("TUM/fr1_xyz", data_root=tmp_path)) == 3
@@ -149,8 +158,13 @@ def test_interrupted_transfer_keeps_part_and_resumes(tmp_path, server):
 
 def test_wrong_checksum_leaves_nothing(tmp_path, server):
     with pytest.raises(DownloadError, match="does not match the expected 0000"):
-        download("TUM/fr1_xyz", data_root=tmp_path, base_url=server.base_url, sha256="0" * 64,
-                 progress=False)
+        download(
+            "TUM/fr1_xyz",
+            data_root=tmp_path,
+            base_url=server.base_url,
+            sha256="0" * 64,
+            progress=False,
+        )
     assert leftovers(tmp_path) == []
 
 
@@ -199,14 +213,28 @@ def test_kitti_gives_instructions(tmp_path):
     with pytest.raises(DownloadError) as info:
         download("KITTI/07", data_root=tmp_path)
     text = str(info.value)
-    for needle in ("data_odometry_gray.zip", "data_odometry_calib.zip", "data_odometry_poses.zip",
-                   f"{tmp_path}/KITTI/sequences/07/image_0/", f"{tmp_path}/KITTI/poses/07.txt"):
+    for needle in (
+        "data_odometry_gray.zip",
+        "data_odometry_calib.zip",
+        "data_odometry_poses.zip",
+        f"{tmp_path}/KITTI/sequences/07/image_0/",
+        f"{tmp_path}/KITTI/poses/07.txt",
+    ):
         assert needle in text
 
 
 def test_cli_download(tmp_path, server, capsys):
-    rc = cli_main(["download", "TUM/fre1_xyz", "--data-root", str(tmp_path), "--base-url",
-                   server.base_url, "--no-progress"])
+    rc = cli_main(
+        [
+            "download",
+            "TUM/fre1_xyz",
+            "--data-root",
+            str(tmp_path),
+            "--base-url",
+            server.base_url,
+            "--no-progress",
+        ]
+    )
     assert rc == 0 and f"ready in {tmp_path / 'TUM' / FOLDER}" in capsys.readouterr().out
     assert cli_main(["download", "KITTI/00", "--data-root", str(tmp_path)]) == 1
     assert "data_odometry_gray.zip" in capsys.readouterr().err

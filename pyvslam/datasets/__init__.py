@@ -74,16 +74,22 @@ def open_sequence(
         return VideoSequence(video, camera=cam, camera_file=cam_file)
     canon = canonical_name(name or DEMO_NAME)
     if canon == DEMO_NAME:
-        return FolderSequence(demo_path() / "images", camera=cam, camera_file=cam_file,
-                              max_time_diff=max_time_diff, name="demo/kitti07")
+        return FolderSequence(
+            demo_path() / "images",
+            camera=cam,
+            camera_file=cam_file,
+            max_time_diff=max_time_diff,
+            name="demo/kitti07",
+        )
     root = resolve_data_root(data_root)
     folder = sequence_path(canon, root)
     hint = _download_hint(name or canon, canon)
     if canon.startswith("TUM/"):
         if not (folder / "rgb.txt").is_file():
             raise DatasetError(f"rgb.txt not found in {folder}; {hint}")
-        return TumSequence(folder, camera=cam, camera_file=cam_file, max_time_diff=max_time_diff,
-                           name=canon)
+        return TumSequence(
+            folder, camera=cam, camera_file=cam_file, max_time_diff=max_time_diff, name=canon
+        )
     if not (folder / "image_0").is_dir():
         raise DatasetError(f"image_0 not found in {folder}; {hint}")
     if cam is None and cam_file is not None:

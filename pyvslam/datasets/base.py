@@ -123,12 +123,13 @@ def read_number_rows(path: Path, min_cols: int, what: str) -> list[tuple[int, li
 
 def parse_floats(path: Path, lineno: int, fields: list[str]) -> np.ndarray:
     """Fields of one row as float64, rejecting non-numbers and NaN/inf with file:line."""
+    text = " ".join(fields)[:60]
     try:
         values = np.array([float(x) for x in fields], dtype=np.float64)
     except ValueError:
-        raise DatasetError(f"{path}:{lineno}: expected numbers, got {' '.join(fields)[:60]!r}") from None
+        raise DatasetError(f"{path}:{lineno}: expected numbers, got {text!r}") from None
     if not np.all(np.isfinite(values)):
-        raise DatasetError(f"{path}:{lineno}: NaN or infinite value in {' '.join(fields)[:60]!r}")
+        raise DatasetError(f"{path}:{lineno}: NaN or infinite value in {text!r}")
     return values
 
 

@@ -59,14 +59,18 @@ def read_camera_settings(path: str | Path) -> CameraSettings:
     values = _read_fields(path)
     for key in ("fx", "fy"):
         if values[key][0] <= 0:
-            raise CameraError(f"{path}:{values[key][1]}: focal length {key} must be positive, "
-                              f"got {values[key][0]}")
+            raise CameraError(
+                f"{path}:{values[key][1]}: focal length {key} must be positive, "
+                f"got {values[key][0]}"
+            )
     for key in ("width", "height"):
         value, line = values[key]
         if value <= 0 or value != int(value):
             raise CameraError(f"{path}:{line}: image {key} must be a positive integer, got {value}")
     if "fps" in values and values["fps"][0] <= 0:
-        raise CameraError(f"{path}:{values['fps'][1]}: fps must be positive, got {values['fps'][0]}")
+        raise CameraError(
+            f"{path}:{values['fps'][1]}: fps must be positive, got {values['fps'][0]}"
+        )
     k3 = values.get("k3", (0.0, None))[0]
     camera = Camera(
         width=int(values["width"][0]),
@@ -121,7 +125,9 @@ def _top_level_nodes(path: Path) -> dict[str, yaml.Node]:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark else f"{path}"
-        raise CameraError(f"{where}: not a YAML settings file ({getattr(exc, 'problem', exc)})") from None
+        raise CameraError(
+            f"{where}: not a YAML settings file ({getattr(exc, 'problem', exc)})"
+        ) from None
     if not isinstance(root, yaml.MappingNode):
         raise CameraError(f"{path}: expected 'Camera.fx: value' lines, found no mapping")
     return {key.value: value for key, value in root.value if isinstance(key, yaml.ScalarNode)}

@@ -68,12 +68,16 @@ def download(
     canon = canonical_name(name)
     root = resolve_data_root(data_root)
     if canon == DEMO_NAME:
-        raise DownloadError("the demo clip ships with pyvslam (data/demo/kitti07); nothing to download")
+        raise DownloadError(
+            "the demo clip ships with pyvslam (data/demo/kitti07); nothing to download"
+        )
     if canon.startswith("KITTI/"):
         raise DownloadError(kitti_instructions(canon, root))
     if canon not in set(list_registered()):
-        raise DownloadError(f"{name!r} is not a registered TUM RGB-D sequence; see "
-                            "`python -m pyvslam datasets --all` for the names")
+        raise DownloadError(
+            f"{name!r} is not a registered TUM RGB-D sequence; see "
+            "`python -m pyvslam datasets --all` for the names"
+        )
     target = sequence_path(canon, root)
     if (target / "rgb.txt").is_file():
         log.info("%s is already in %s", canon, target)
@@ -96,8 +100,8 @@ def kitti_instructions(name: str, root: Path) -> str:
     """The message that says how to fetch and lay out the KITTI odometry archives by hand."""
     seq = name.partition("/")[2]
     archives = ", ".join(
-        f"{KITTI_BASE_URL}/{a}" for a in
-        ("data_odometry_gray.zip", "data_odometry_calib.zip", "data_odometry_poses.zip")
+        f"{KITTI_BASE_URL}/{a}"
+        for a in ("data_odometry_gray.zip", "data_odometry_calib.zip", "data_odometry_poses.zip")
     )
     kitti = root / "KITTI"
     return (
@@ -122,8 +126,9 @@ def fetch(url: str, part: Path, progress: bool = True, _retry: bool = True) -> N
     if offset:
         headers["Range"] = f"bytes={offset}-"
     try:
-        response = urllib.request.urlopen(urllib.request.Request(url, headers=headers),
-                                          timeout=TIMEOUT_S)
+        response = urllib.request.urlopen(
+            urllib.request.Request(url, headers=headers), timeout=TIMEOUT_S
+        )
     except urllib.error.HTTPError as exc:
         if exc.code == 416 and offset and _retry:  # the .part is not a prefix we can resume
             log.warning("%s: server refused to resume from byte %d; starting over", url, offset)
@@ -132,8 +137,9 @@ def fetch(url: str, part: Path, progress: bool = True, _retry: bool = True) -> N
         raise DownloadError(f"{url}: HTTP {exc.code} {exc.reason}") from None
     except (urllib.error.URLError, OSError) as exc:
         reason = getattr(exc, "reason", exc)
-        raise DownloadError(f"{url}: {reason}; check the network, or pass --base-url for a "
-                            "mirror") from None
+        raise DownloadError(
+            f"{url}: {reason}; check the network, or pass --base-url for a mirror"
+        ) from None
     with response:
         resumed = offset > 0 and response.status == 206
         if not resumed:
@@ -152,10 +158,18 @@ def _total_size(response: http.client.HTTPResponse, offset: int) -> int | None:
     return offset + int(length) if length and length.strip().isdigit() else None
 
 
-def _stream(response, part: Path, mode: str, offset: int, total: int | None,
-            progress: bool, url: str) -> None:
-    bar = tqdm(total=total, initial=offset, unit="B", unit_scale=True, unit_divisor=1024,
-               desc=part.name.removesuffix(".part"), disable=not progress)
+def _stream(
+    response, part: Path, mode: str, offset: int, total: int | None, progress: bool, url: str
+) -> None:
+    bar = tqdm(
+        total=total,
+        initial=offset,
+        unit="B",
+        unit_scale=True,
+        unit_divisor=1024,
+        desc=part.name.removesuffix(".part"),
+        disable=not progress,
+    )
     try:
         with open(part, mode) as out, bar:
             while chunk := response.read(CHUNK):
@@ -174,12 +188,16 @@ def _check_size(url: str, part: Path, total: int | None) -> None:
     if total is None:
         log.warning("%s: the server did not announce a size; got %d bytes unchecked", url, size)
     elif size < total:
-        raise DownloadError(f"{url}: got {size} of {total} bytes; the partial file {part} is kept: "
-                            "run the same command again to resume")
+        raise DownloadError(
+            f"{url}: got {size} of {total} bytes; the partial file {part} is kept: "
+            "run the same command again to resume"
+        )
     elif size > total:
         part.unlink()
-        raise DownloadError(f"{url}: got {size} bytes, more than the announced {total}; removed "
-                            f"{part}, run the command again")
+        raise DownloadError(
+            f"{url}: got {size} bytes, more than the announced {total}; removed "
+            f"{part}, run the command again"
+        )
 
 
 def verify_sha256(path: Path, expected: str) -> None:
@@ -190,8 +208,10 @@ def verify_sha256(path: Path, expected: str) -> None:
             digest.update(block)
     if digest.hexdigest().lower() != expected.strip().lower():
         path.unlink()
-        raise DownloadError(f"{path}: sha256 {digest.hexdigest()} does not match the expected "
-                            f"{expected.strip().lower()}; removed it, run the command again")
+        raise DownloadError(
+            f"{path}: sha256 {digest.hexdigest()} does not match the expected "
+            f"{expected.strip().lower()}; removed it, run the command again"
+        )
 
 
 def extract_into_place(archive: Path, target: Path) -> None:
@@ -210,8 +230,9 @@ def extract_into_place(archive: Path, target: Path) -> None:
                 tar.extractall(tmp, filter="data")  # "data" refuses absolute paths and links out
         except (tarfile.TarError, EOFError, OSError) as exc:
             archive.unlink()
-            raise DownloadError(f"{archive}: not a valid .tgz archive ({exc}); removed it, "
-                                "run the command again") from None
+            raise DownloadError(
+                f"{archive}: not a valid .tgz archive ({exc}); removed it, run the command again"
+            ) from None
         source = tmp / target.name
         if not (source / "rgb.txt").is_file():
             raise DownloadError(f"{archive}: expected {target.name}/rgb.txt inside the archive")

@@ -62,7 +62,9 @@ class FolderSequence(Sequence):
         gt_path = _beside_or_inside(self.image_dir, "groundtruth.txt")
         self.ground_truth = None
         if gt_path is not None:
-            self.ground_truth = associate(read_tum_trajectory(gt_path), self.timestamps, max_time_diff)
+            self.ground_truth = associate(
+                read_tum_trajectory(gt_path), self.timestamps, max_time_diff
+            )
 
     def _timestamps(self) -> np.ndarray:
         times = _beside_or_inside(self.image_dir, "times.txt")
@@ -71,8 +73,10 @@ class FolderSequence(Sequence):
             return np.arange(len(self.image_paths), dtype=np.float64) / self.fps
         stamps = read_times(times)
         if len(stamps) != len(self.image_paths):
-            raise DatasetError(f"{times}: {len(stamps)} timestamps for {len(self.image_paths)} "
-                               f"images in {self.image_dir}; expected one per image")
+            raise DatasetError(
+                f"{times}: {len(stamps)} timestamps for {len(self.image_paths)} "
+                f"images in {self.image_dir}; expected one per image"
+            )
         return stamps
 
     def _read_image(self, index: int) -> np.ndarray:
@@ -90,7 +94,9 @@ def _camera_and_fps(
     folder: Path, camera: Camera | None, camera_file: str | Path | None
 ) -> tuple[Camera, float | None]:
     """The camera (given, or from a camera file) and the file's fps if it has one."""
-    path = Path(camera_file) if camera_file is not None else _beside_or_inside(folder, "camera.yaml")
+    path = (
+        Path(camera_file) if camera_file is not None else _beside_or_inside(folder, "camera.yaml")
+    )
     if path is None:
         if camera is not None:
             return camera, None

@@ -65,13 +65,21 @@ class KittiSequence(Sequence):
         poses = root / "poses" / f"{self.seq}.txt"
         self.ground_truth = None
         if poses.is_file():
-            self.ground_truth = Trajectory(self.timestamps.copy(), read_kitti_poses(poses, len(self)))
+            self.ground_truth = Trajectory(
+                self.timestamps.copy(), read_kitti_poses(poses, len(self))
+            )
 
     def _camera_from_calib(self) -> Camera:
         P0 = read_calib(self.folder / "calib.txt")["P0"]
         h, w = read_image_file(self.image_paths[0]).shape[:2]
-        return Camera(width=w, height=h, fx=float(P0[0, 0]), fy=float(P0[1, 1]),
-                      cx=float(P0[0, 2]), cy=float(P0[1, 2]))
+        return Camera(
+            width=w,
+            height=h,
+            fx=float(P0[0, 0]),
+            fy=float(P0[1, 1]),
+            cx=float(P0[0, 2]),
+            cy=float(P0[1, 2]),
+        )
 
     def _read_image(self, index: int) -> np.ndarray:
         return read_image_file(self.image_paths[index])
@@ -83,7 +91,9 @@ def list_images(folder: Path) -> list[Path]:
         raise DatasetError(f"image folder {folder} not found")
     paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not paths:
-        raise DatasetError(f"{folder}: no images found (expected {', '.join(IMAGE_SUFFIXES)} files)")
+        raise DatasetError(
+            f"{folder}: no images found (expected {', '.join(IMAGE_SUFFIXES)} files)"
+        )
     return paths
 
 
@@ -107,14 +117,16 @@ def read_calib(path: Path) -> dict[str, np.ndarray]:
     for line, fields in read_number_rows(path, 1, "projection matrices"):
         key = fields[0].rstrip(":")
         if len(fields) != 13:
-            raise DatasetError(f"{path}:{line}: expected '{key}:' and 12 numbers, got "
-                               f"{len(fields) - 1} numbers")
+            raise DatasetError(
+                f"{path}:{line}: expected '{key}:' and 12 numbers, got {len(fields) - 1} numbers"
+            )
         out[key] = parse_floats(path, line, fields[1:]).reshape(3, 4)
     if "P0" not in out:
         raise DatasetError(f"{path}: no P0 row (the left gray camera's projection matrix)")
     if out["P0"][0, 0] <= 0 or out["P0"][1, 1] <= 0:
-        raise DatasetError(f"{path}: P0 focal length must be positive, got {out['P0'][0, 0]}, "
-                           f"{out['P0'][1, 1]}")
+        raise DatasetError(
+            f"{path}: P0 focal length must be positive, got {out['P0'][0, 0]}, {out['P0'][1, 1]}"
+        )
     return out
 
 
@@ -126,8 +138,9 @@ def read_kitti_poses(path: Path, n_frames: int) -> np.ndarray:
     """
     rows = read_number_rows(path, 12, "3x4 row-major poses")
     if len(rows) < n_frames:
-        raise DatasetError(f"{path}: {len(rows)} poses for {n_frames} frames; expected at least "
-                           "one pose per frame")
+        raise DatasetError(
+            f"{path}: {len(rows)} poses for {n_frames} frames; expected at least one pose per frame"
+        )
     poses = np.tile(np.eye(4), (n_frames, 1, 1))
     for i, (line, fields) in enumerate(rows[:n_frames]):
         if len(fields) != 12:

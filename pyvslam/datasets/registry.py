@@ -77,7 +77,9 @@ def canonical_name(name: str) -> str:
         if rest.isdigit() and f"{int(rest):02d}" in KITTI_SEQUENCES:
             return f"KITTI/{int(rest):02d}"
         raise DatasetError(f"KITTI sequence {rest!r} is not one of 00..21 (in {name!r})")
-    raise DatasetError(f"unknown dataset family {family!r} in {name!r}; expected TUM, KITTI or demo")
+    raise DatasetError(
+        f"unknown dataset family {family!r} in {name!r}; expected TUM, KITTI or demo"
+    )
 
 
 def list_registered() -> list[str]:
@@ -101,7 +103,7 @@ def tum_folder_name(name: str) -> str:
 
 
 def tum_name_from_folder(folder: str) -> str:
-    """``rgbd_dataset_freiburg3_long_office_household_sparse`` -> ``TUM/fr3_long_office_household_sparse``."""
+    """A folder name as a name: ``rgbd_dataset_freiburg3_x_sparse`` -> ``TUM/fr3_x_sparse``."""
     return canonical_name(f"TUM/{folder}")
 
 
@@ -110,7 +112,9 @@ def tum_archive_url(name: str, base_url: str | None = None) -> str:
     folder = tum_folder_name(name)
     match = _TUM_ALIAS.match(folder)
     if not match:
-        raise DatasetError(f"{name!r} is not a TUM RGB-D freiburg1/2/3 sequence; cannot download it")
+        raise DatasetError(
+            f"{name!r} is not a TUM RGB-D freiburg1/2/3 sequence; cannot download it"
+        )
     base = (base_url or TUM_BASE_URL).rstrip("/")
     return f"{base}/freiburg{match.group(1)}/{folder}.tgz"
 
@@ -167,9 +171,9 @@ def scan(data_root: Path) -> list[SequenceInfo]:
     tum_dir = data_root / "TUM"
     if tum_dir.is_dir():
         for folder in sorted(tum_dir.iterdir()):
-            if folder.is_dir() and not folder.name.startswith(".") and folder.name not in known:
-                if (folder / "rgb.txt").is_file():
-                    infos.append(_describe(tum_name_from_folder(folder.name), folder, False))
+            hidden = folder.name.startswith(".")  # e.g. a download being extracted
+            if not hidden and folder.name not in known and (folder / "rgb.txt").is_file():
+                infos.append(_describe(tum_name_from_folder(folder.name), folder, False))
     return infos
 
 
@@ -206,8 +210,10 @@ def format_listing(infos: list[SequenceInfo], data_root: Path, show_all: bool = 
         lines.append(f"  {label:{width}s} {frames} {i.megabytes:9.1f} MB  {i.path}{note}")
     families = sorted({i.name.partition("/")[0] for i in absent})
     counts = ", ".join(f"{f} {sum(i.name.startswith(f + '/') for i in absent)}" for f in families)
-    lines.append(f"registered but absent: {counts or 'none'} (fetch one with "
-                 f"`{download_command('NAME')}`" + ("" if show_all else "; --all lists them") + ")")
+    lines.append(
+        f"registered but absent: {counts or 'none'} (fetch one with "
+        f"`{download_command('NAME')}`" + ("" if show_all else "; --all lists them") + ")"
+    )
     if show_all:
         for family in families:
             names = [i.name for i in absent if i.name.startswith(family + "/")]

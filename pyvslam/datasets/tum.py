@@ -68,8 +68,12 @@ class TumSequence(Sequence):
         gt_path = self.folder / "groundtruth.txt"
         self.ground_truth = None
         if gt_path.is_file():
-            self.ground_truth = associate(read_tum_trajectory(gt_path), self.timestamps, max_time_diff)
-            log.debug("%s: %d of %d images have a gt pose", self.name, len(self.ground_truth), len(self))
+            self.ground_truth = associate(
+                read_tum_trajectory(gt_path), self.timestamps, max_time_diff
+            )
+            log.debug(
+                "%s: %d of %d images have a gt pose", self.name, len(self.ground_truth), len(self)
+            )
 
     def _read_image(self, index: int) -> np.ndarray:
         return read_image_file(self.image_paths[index])
@@ -119,8 +123,9 @@ def read_tum_trajectory(path: str | Path) -> Trajectory:
     data = np.empty((len(rows), 8))
     for i, (line, fields) in enumerate(rows):
         if len(fields) != 8:
-            raise DatasetError(f"{path}:{line}: expected 8 numbers (t tx ty tz qx qy qz qw), "
-                               f"got {len(fields)}")
+            raise DatasetError(
+                f"{path}:{line}: expected 8 numbers (t tx ty tz qx qy qz qw), got {len(fields)}"
+            )
         data[i] = parse_floats(path, line, fields)
         if np.linalg.norm(data[i, 4:]) < 1e-9:
             raise DatasetError(f"{path}:{line}: quaternion qx qy qz qw is zero")
@@ -162,4 +167,6 @@ def associate(ground_truth: Trajectory, timestamps: np.ndarray, max_time_diff: f
     left = np.clip(right - 1, 0, len(gt_t) - 1)
     nearest = np.where(np.abs(gt_t[left] - stamps) <= np.abs(gt_t[right] - stamps), left, right)
     ok = np.abs(gt_t[nearest] - stamps) <= max_time_diff
-    return Trajectory(timestamps=stamps[ok].copy(), T_world_cam=ground_truth.T_world_cam[nearest[ok]])
+    return Trajectory(
+        timestamps=stamps[ok].copy(), T_world_cam=ground_truth.T_world_cam[nearest[ok]]
+    )

@@ -72,8 +72,10 @@ class VideoSequence(Sequence):
     def _open(self) -> cv2.VideoCapture:
         capture = cv2.VideoCapture(str(self.path))
         if not capture.isOpened():
-            raise DatasetError(f"video file {self.path} cannot be opened (not a video, or a codec "
-                               "the bundled FFmpeg lacks)")
+            raise DatasetError(
+                f"video file {self.path} cannot be opened (not a video, or a codec "
+                "the bundled FFmpeg lacks)"
+            )
         return capture
 
     def _read_image(self, index: int) -> np.ndarray:
@@ -103,7 +105,9 @@ def _camera_and_fps(
     if path is None:
         if camera is not None:
             return camera, None
-        raise CameraError(f"no camera for video {video}: pass --camera FILE (ORB-SLAM3 settings "
-                          "format) or put a camera.yaml beside the video")
+        raise CameraError(
+            f"no camera for video {video}: pass --camera FILE (ORB-SLAM3 settings "
+            "format) or put a camera.yaml beside the video"
+        )
     settings = read_camera_settings(path)
     return camera or settings.camera, settings.fps
