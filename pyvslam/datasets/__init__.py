@@ -81,9 +81,16 @@ def open_sequence(
             max_time_diff=max_time_diff,
             name="demo/kitti07",
         )
-    root = resolve_data_root(data_root)
+    return _open_named(name or canon, resolve_data_root(data_root), cam, cam_file, max_time_diff)
+
+
+def _open_named(
+    typed: str, root: Path, cam: Camera | None, cam_file: str | Path | None, max_time_diff: float
+) -> Sequence:
+    """A TUM or KITTI sequence under ``root``, or a one-line error saying how to get it."""
+    canon = canonical_name(typed)
     folder = sequence_path(canon, root)
-    hint = _download_hint(name or canon, canon)
+    hint = _download_hint(typed, canon)
     if canon.startswith("TUM/"):
         if not (folder / "rgb.txt").is_file():
             raise DatasetError(f"rgb.txt not found in {folder}; {hint}")
