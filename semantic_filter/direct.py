@@ -23,7 +23,8 @@ class GgcmFilter:
     """Drops keypoints whose n x n patch has a GGCM-E class in ``classes``.
 
     Args:
-        classes: the classes to drop, a subset of 1..C (C = 6 for l = 16).
+        classes: the classes to drop, a subset of 1..C (C = 6 for l = 16); None = the top
+            class C alone (class 6 for l = 16, the paper's best on KITTI 07).
         l: regions per patch (a perfect square).
         th: energy threshold of a textured region.
         n: patch side in pixels.
@@ -31,11 +32,11 @@ class GgcmFilter:
 
     name = "ggcm"
 
-    def __init__(self, classes: Iterable[int] = (6,), l: int = 16, th: float = 0.25, n: int = 33):  # noqa: E741
+    def __init__(self, classes: Iterable[int] | None = None, l: int = 16, th: float = 0.25, n: int = 33):  # noqa: E741
         check_params(n, l, th)
         self.l, self.th, self.n = int(l), float(th), int(n)
         top = class_count(self.l)
-        self.classes = tuple(sorted({int(c) for c in classes}))
+        self.classes = (top,) if classes is None else tuple(sorted({int(c) for c in classes}))
         bad = [c for c in self.classes if not 1 <= c <= top]
         if bad or not self.classes:
             raise GgcmError(f"classes must be a non-empty subset of 1..{top} for l={l}, got {classes!r}")
@@ -43,7 +44,10 @@ class GgcmFilter:
 
     @classmethod
     def from_args(cls, args: dict[str, str]) -> GgcmFilter:
-        """Build from command-line strings: ``classes=6`` | ``5,6`` | ``all``, ``l=16``, ``th=0.25``, ``n=33``."""
+        """Build from command-line strings: ``classes=6`` | ``5,6`` | ``all``, ``l=16``, ``th=0.25``, ``n=33``.
+
+        Without ``classes`` the top class C is dropped (6 for l = 16).
+        """
         unknown = sorted(set(args) - set(ARG_KEYS))
         if unknown:
             raise GgcmError(f"ggcm filter: unknown argument(s) {unknown}; allowed: {', '.join(ARG_KEYS)}")
@@ -53,7 +57,9 @@ class GgcmFilter:
             n = int(args.get("n", "33"))
         except ValueError as exc:
             raise GgcmError(f"ggcm filter: l and n must be integers and th a number ({exc})") from None
-        spec = str(args.get("classes", "6")).strip()
+        if "classes" not in args:
+            return cls(None, l=l, th=th, n=n)
+        spec = str(args["classes"]).strip()
         if spec.lower() == "all":
             return cls(range(1, class_count(l) + 1), l=l, th=th, n=n)
         try:
