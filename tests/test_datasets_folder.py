@@ -155,3 +155,22 @@ def test_video_fps_from_camera_file_and_errors(tmp_path):
     junk.write_bytes(b"\x00" * 100)
     with pytest.raises(DatasetError, match="junk.mp4"):
         VideoSequence(junk, camera_file=cam)
+
+
+def test_paths_as_names(tmp_path):
+    images = make_folder(tmp_path / "clip")
+    assert open_sequence(str(tmp_path / "clip")).image_paths == FolderSequence(images).image_paths
+    assert len(open_sequence(str(images))) == 6
+    tum = tmp_path / "synth_run"
+    tum.mkdir()
+    (tum / "rgb.txt").write_text(
+        "".join(f"{i}.0 ../clip/images/frame_00{i}.png\n" for i in range(3))
+    )
+    (tum / "camera.yaml").write_text(CAMERA)
+    seq = open_sequence(str(tum))
+    assert seq.family == "TUM" and len(seq) == 3 and seq.frame(2).image[0, 0] == 20
+    video = tmp_path / "v.avi"
+    write_video(video, 2)
+    assert open_sequence(str(video), camera=tmp_path / "clip" / "camera.yaml").family == "video"
+    with pytest.raises(DatasetError, match="unknown dataset family"):
+        open_sequence(str(tmp_path / "nothing_here"))

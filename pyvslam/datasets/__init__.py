@@ -53,6 +53,8 @@ def open_sequence(
 
     Args:
         name: ``TUM/...``, ``KITTI/NN`` or ``demo``; None (with no images/video) is the demo clip.
+            A path on disk works too: a TUM-layout folder (rgb.txt), a clip folder holding
+            ``images/``, an image folder, or a video file.
         data_root: where ``TUM/`` and ``KITTI/`` live (see :func:`resolve_data_root`).
         images: a folder of images (a :class:`FolderSequence`).
         video: a video file (a :class:`VideoSequence`).
@@ -72,6 +74,8 @@ def open_sequence(
         return FolderSequence(images, camera=cam, camera_file=cam_file, max_time_diff=max_time_diff)
     if video is not None:
         return VideoSequence(video, camera=cam, camera_file=cam_file)
+    if name is not None and _is_path(name):
+        return _open_path(Path(name), cam, cam_file, max_time_diff)
     canon = canonical_name(name or DEMO_NAME)
     if canon == DEMO_NAME:
         return FolderSequence(
@@ -102,6 +106,24 @@ def _open_named(
     if cam is None and cam_file is not None:
         cam = read_camera_file(cam_file)
     return KittiSequence(root / "KITTI", canon.partition("/")[2], camera=cam)
+
+
+def _is_path(name: str | Path) -> bool:
+    """A name that is not ``TUM/``, ``KITTI/`` or ``demo`` but exists on disk is a path."""
+    family = str(name).strip().partition("/")[0].upper()
+    return family not in ("TUM", "KITTI", "DEMO") and Path(name).exists()
+
+
+def _open_path(
+    path: Path, cam: Camera | None, cam_file: str | Path | None, max_time_diff: float
+) -> Sequence:
+    """A folder in TUM layout (rgb.txt), a clip folder (images/), an image folder, or a video."""
+    if path.is_file():
+        return VideoSequence(path, camera=cam, camera_file=cam_file)
+    if (path / "rgb.txt").is_file():
+        return TumSequence(path, camera=cam, camera_file=cam_file, max_time_diff=max_time_diff)
+    images = path / "images" if (path / "images").is_dir() else path
+    return FolderSequence(images, camera=cam, camera_file=cam_file, max_time_diff=max_time_diff)
 
 
 def _download_hint(typed: str, canon: str) -> str:
