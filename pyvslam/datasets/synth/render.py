@@ -1,0 +1,283 @@
+"""Rendering a :class:`~.scene.Scene`: a z-buffer of exact ray hits, then mipmapped sampling.
+
+Each rectangle is projected to find the pixels it may cover; the ray of each such pixel is
+intersected with the rectangle exactly, and the nearest hit wins (a z-buffer). The hit gives
+texture coordinates and, from the ray's derivatives, the pixel's footprint in texels, which picks
+the mip level: distant or grazing textures are pre-filtered instead of aliased. Pixels on a
+boundary between two surfaces are supersampled (4 rays), so silhouettes do not crawl either.
+
+All geometry is done in the camera frame, where the ray of pixel (u, v) is
+d = ((u - cx) / fx, (v - cy) / fy, 1) and the hit at ray parameter lam has depth z = lam.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ...camera import Camera
+from .scene import Scene
+
+NEAR_M = 0.05  # hits closer than this are ignored (the camera is never inside a wall)
+# Rotated-grid offsets (pixels) of the 4 sub-rays of a boundary pixel.
+SUBSAMPLES = np.array([[0.125, 0.375], [-0.375, 0.125], [0.375, -0.125], [-0.125, -0.375]])
+
+
+@dataclass(frozen=True)
+class View:
+    """One rendered image, before noise and quantization.
+
+    Attributes:
+        image: (H, W) float32 grey 0..255.
+        plane: (H, W) int32 index of the rectangle seen at each pixel centre, -1 for sky.
+        depth: (H, W) float32 z of the hit in the camera frame, metres (inf for sky).
+    """
+
+    image: np.ndarray
+    plane: np.ndarray
+    depth: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Hits:
+    """Ray hits, all (M,): plane index (-1 = none), depth z (m), texture coords s, t (m)."""
+
+
+    plane: np.ndarray
+    depth: np.ndarray
+    s: np.ndarray
+    t: np.ndarray
+    nd: np.ndarray  # ray . plane normal, for the footprint
+    ud: np.ndarray  # ray . plane u axis
+    vd: np.ndarray  # ray . plane v axis
+
+
+class Renderer:
+    """Renders one scene through one camera from any pose."""
+
+    def __init__(self, scene: Scene, camera: Camera) -> None:
+        self.scene = scene
+        self.camera = camera
+        self.world = scene.plane_arrays()
+        v, u = np.mgrid[0 : camera.height, 0 : camera.width]
+        self._rays = self._ray_dirs(np.stack([u.ravel(), v.ravel()], axis=1))
+
+    def render(self, T_world_cam: np.ndarray) -> View:
+        """Render the view from ``T_world_cam`` ((4, 4) camera-to-world, metres)."""
+        h, w = self.camera.height, self.camera.width
+        local = self._planes_in_camera(T_world_cam)
+        hits = self._zbuffer(local)
+        image = self._shade(local, hits, self._rays)
+        plane = hits.plane.reshape(h, w)
+        rows, cols = np.nonzero(_boundary(plane))
+        if len(rows):
+            centres = np.stack([cols, rows], axis=1).astype(np.float64)
+            subpixels = (centres[None, :, :] + SUBSAMPLES[:, None, :]).reshape(-1, 2)
+            rays = self._ray_dirs(subpixels)
+            candidates = np.tile(_neighbour_planes(plane, rows, cols), (len(SUBSAMPLES), 1))
+            values = self._shade(local, _intersect(local, rays, candidates), rays)
+            image[rows * w + cols] = values.reshape(len(SUBSAMPLES), -1).mean(axis=0)
+        return View(image.reshape(h, w), plane.astype(np.int32), hits.depth.reshape(h, w).astype(np.float32))
+
+    def _ray_dirs(self, pixels: np.ndarray) -> np.ndarray:
+        """(M, 2) pixel coordinates -> (M, 3) float32 camera-frame rays with z = 1."""
+        cam = self.camera
+        x = (pixels[:, 0] - cam.cx) / cam.fx
+        y = (pixels[:, 1] - cam.cy) / cam.fy
+        return np.stack([x, y, np.ones_like(x)], axis=1).astype(np.float32)
+
+    def _planes_in_camera(self, T_world_cam: np.ndarray) -> dict[str, np.ndarray]:
+        """Plane geometry in the camera frame: unit axes (P, 3) and corner offsets (P,)."""
+        R, centre = T_world_cam[:3, :3], T_world_cam[:3, 3]
+        corner = (self.world["corner"] - centre) @ R  # R^T (corner - C), row-wise
+        local = {k: self.world[k] @ R for k in ("u", "v", "n")}
+        local["corner"] = corner
+        for k in ("u", "v", "n"):  # the ray-independent parts of the hit equations
+            local[f"k{k}"] = np.einsum("pk,pk->p", corner, local[k])
+        local["size"] = self.world["size"]
+        local["tpm"] = self.world["tpm"]
+        return local
+
+    def _zbuffer(self, local: dict[str, np.ndarray]) -> _Hits:
+        """Nearest hit of every pixel-centre ray, rectangle by rectangle over its bounding box."""
+        cam = self.camera
+        shape = (cam.height, cam.width)
+        depth = np.full(shape, np.inf, np.float32)
+        plane = np.full(shape, -1, np.int64)
+        buffers = [np.zeros(shape, np.float32) for _ in range(5)]  # s, t, nd, ud, vd
+        xs = ((np.arange(cam.width) - cam.cx) / cam.fx).astype(np.float32)
+        ys = ((np.arange(cam.height) - cam.cy) / cam.fy).astype(np.float32)
+        for p in range(len(self.scene.planes)):
+            box = self._bounding_box(local["corner"][p], local["u"][p], local["v"][p], local["size"][p])
+            if box is None:
+                continue
+            rows, cols = slice(box[1], box[3]), slice(box[0], box[2])
+            x, y = xs[None, cols], ys[rows, None]
+            # ray . axis for the rays d = (x, y, 1) of the box, for the normal and both edges
+            nd, ud, vd = (x * np.float32(a[0]) + y * np.float32(a[1]) + np.float32(a[2])
+                          for a in (local["n"][p], local["u"][p], local["v"][p]))  # fmt: skip
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lam = np.float32(local["kn"][p]) / nd
+                sp = lam * ud - np.float32(local["ku"][p])
+                tp = lam * vd - np.float32(local["kv"][p])
+                width, height = local["size"][p]
+                win = (lam > NEAR_M) & (lam < depth[rows, cols]) & (sp >= 0) & (sp <= width)
+                win &= (tp >= 0) & (tp <= height)
+            np.copyto(depth[rows, cols], lam, where=win)
+            plane[rows, cols][win] = p
+            for buffer, value in zip(buffers, (sp, tp, nd, ud, vd)):
+                np.copyto(buffer[rows, cols], value, where=win)
+        return _Hits(plane.ravel(), depth.ravel(), *(b.ravel() for b in buffers))
+
+    def _bounding_box(self, corner, axis_u, axis_v, size) -> tuple[int, int, int, int] | None:
+        """Pixel box (x0, y0, x1, y1), ends exclusive, holding the rectangle's image; None if unseen."""
+        quad = np.array([corner, corner + axis_u * size[0], corner + axis_u * size[0] + axis_v * size[1],
+                         corner + axis_v * size[1]])  # fmt: skip
+        poly = _clip_near(quad)
+        if len(poly) < 3:
+            return None
+        cam = self.camera
+        u = cam.fx * poly[:, 0] / poly[:, 2] + cam.cx
+        v = cam.fy * poly[:, 1] / poly[:, 2] + cam.cy
+        x0, y0 = max(int(np.floor(u.min())) - 1, 0), max(int(np.floor(v.min())) - 1, 0)
+        x1, y1 = min(int(np.ceil(u.max())) + 2, cam.width), min(int(np.ceil(v.max())) + 2, cam.height)
+        if x0 >= x1 or y0 >= y1:
+            return None
+        return x0, y0, x1, y1
+
+    def _shade(self, local: dict[str, np.ndarray], hits: _Hits, rays: np.ndarray) -> np.ndarray:
+        """Grey values of ``hits`` of ``rays`` ((M, 3)); sky where nothing was hit."""
+        value = self._sky(rays)
+        found = np.nonzero(hits.plane >= 0)[0]
+        if len(found):
+            which = hits.plane[found]
+            footprint = _footprint(local, which, hits, found, self.camera)
+            value[found] = self._sample(which, hits.s[found], hits.t[found], footprint)
+        return value
+
+    def _sky(self, rays: np.ndarray) -> np.ndarray:
+        """A smooth sky: bright at the horizon, darker upwards (camera y is about world y)."""
+        up = np.clip(-rays[:, 1] / np.sqrt(1.0 + rays[:, 0] ** 2 + rays[:, 1] ** 2), 0.0, 1.0)
+        horizon, zenith = self.scene.sky_grey
+        return (horizon + (zenith - horizon) * up).astype(np.float32)
+
+    def _sample(self, which: np.ndarray, s: np.ndarray, t: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+        """Trilinear texture lookup of hits on rectangles ``which`` at (s, t) metres."""
+        out = np.empty(len(which), np.float32)
+        level = np.log2(np.maximum(footprint, 1.0))
+        key = which * 64 + np.minimum(level.astype(np.int64), 63)
+        order = np.argsort(key, kind="stable")
+        groups, starts = np.unique(key[order], return_index=True)
+        for g_key, lo, hi in zip(groups, starts, [*starts[1:], len(order)]):
+            idx = order[lo:hi]
+            plane = self.scene.planes[int(g_key // 64)]
+            texture = self.scene.textures[plane.texture]
+            top = len(texture.levels) - 1
+            fine_level = min(int(g_key % 64), top)
+            coarse_level = min(fine_level + 1, top)
+            frac = np.clip(level[idx] - fine_level, 0.0, 1.0) if fine_level < top else 0.0
+            x = s[idx] * plane.texels_per_m - 0.5  # texel centres sit at integer coordinates
+            y = t[idx] * plane.texels_per_m - 0.5
+            fine = _lookup(texture.levels[fine_level], x, y, fine_level, texture.wrap)
+            coarse = _lookup(texture.levels[coarse_level], x, y, coarse_level, texture.wrap)
+            out[idx] = (1.0 - frac) * fine + frac * coarse
+        return out
+
+
+def _footprint(local, which: np.ndarray, hits: _Hits, found: np.ndarray, camera: Camera) -> np.ndarray:
+    """Texels covered by one pixel step (the longer of the x and y steps) on the hit plane.
+
+    The hit is P = lam d; a step of one pixel along image x moves it by lam (a - (n.a / n.d) d)
+    with a = (1/fx, 0, 0) (and a = (0, 1/fy, 0) along y), n the plane normal.
+    """
+    nd, ud, vd = hits.nd[found], hits.ud[found], hits.vd[found]
+    steps = []
+    for axis, focal in ((0, camera.fx), (1, camera.fy)):
+        table = np.stack([local["n"][:, axis], local["u"][:, axis], local["v"][:, axis]], 1) / focal
+        n_a, u_a, v_a = table.astype(np.float32)[which].T
+        ratio = n_a / nd
+        ds = u_a - ratio * ud
+        dt = v_a - ratio * vd
+        steps.append(ds * ds + dt * dt)
+    return hits.depth[found] * np.sqrt(np.maximum(steps[0], steps[1])) * local["tpm"][which].astype(np.float32)
+
+
+def _intersect(local, rays: np.ndarray, candidates: np.ndarray) -> _Hits:
+    """Nearest hit of each ray (M, 3) among its own candidate planes (M, K), -1 = none."""
+    m = len(rays)
+    best = _Hits(np.full(m, -1, np.int64), *(np.full(m, np.inf if i == 0 else 0.0, np.float32) for i in range(6)))
+    for p in _distinct(candidates).T:
+        q = np.maximum(p, 0)
+        nd = np.einsum("mk,mk->m", rays, local["n"][q].astype(np.float32))
+        ud = np.einsum("mk,mk->m", rays, local["u"][q].astype(np.float32))
+        vd = np.einsum("mk,mk->m", rays, local["v"][q].astype(np.float32))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = local["kn"][q].astype(np.float32) / nd
+        s = lam * ud - local["ku"][q].astype(np.float32)
+        t = lam * vd - local["kv"][q].astype(np.float32)
+        size = local["size"][q]
+        win = (p >= 0) & (lam > NEAR_M) & (lam < best.depth) & (s >= 0) & (s <= size[:, 0])
+        win &= (t >= 0) & (t <= size[:, 1])
+        for buffer, value in zip(dataclasses.astuple(best), (p, lam, s, t, nd, ud, vd)):
+            buffer[win] = value[win]
+    return best
+
+
+def _distinct(candidates: np.ndarray) -> np.ndarray:
+    """Rows of plane indices with repeats and -1 removed, left-aligned, padded with -1."""
+    c = np.sort(candidates, axis=1)
+    c[:, 1:][c[:, 1:] == c[:, :-1]] = -1
+    c = -np.sort(-c, axis=1)  # valid indices first
+    keep = (c >= 0).any(axis=0)
+    return c[:, keep]
+
+
+def _clip_near(quad: np.ndarray) -> np.ndarray:
+    """Clip a camera-frame polygon (K, 3) to z >= NEAR_M (Sutherland-Hodgman, one plane)."""
+    out = []
+    for a, b in zip(quad, np.roll(quad, -1, axis=0)):
+        a_in, b_in = a[2] >= NEAR_M, b[2] >= NEAR_M
+        if a_in:
+            out.append(a)
+        if a_in != b_in:
+            out.append(a + (b - a) * (NEAR_M - a[2]) / (b[2] - a[2]))
+    return np.array(out).reshape(-1, 3)
+
+
+def _lookup(image: np.ndarray, x: np.ndarray, y: np.ndarray, level: int, wrap: bool) -> np.ndarray:
+    """Bilinear samples of mip ``level`` at level-0 texel coordinates (x, y), (N,) -> (N,)."""
+    n = len(x)
+    h, w = image.shape
+    x, y = x / 2**level, y / 2**level  # cv2.pyrDown puts texel 2j of a level at j of the next
+    if wrap:
+        x, y = np.mod(x, w), np.mod(y, h)
+    cols = 1024  # cv2.remap wants maps narrower than 32767: fold the list into rows
+    rows = -(-n // cols)
+    map_x = np.zeros(rows * cols, np.float32)
+    map_y = np.zeros(rows * cols, np.float32)
+    map_x[:n], map_y[:n] = x, y
+    border = cv2.BORDER_WRAP if wrap else cv2.BORDER_REPLICATE
+    sampled = cv2.remap(image, map_x.reshape(rows, cols), map_y.reshape(rows, cols), cv2.INTER_LINEAR,
+                        borderMode=border)  # fmt: skip
+    return sampled.ravel()[:n]
+
+
+def _boundary(plane: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels whose 4-neighbourhood sees another surface (or sky)."""
+    edge = np.zeros(plane.shape, bool)
+    diff_x = plane[:, 1:] != plane[:, :-1]
+    diff_y = plane[1:, :] != plane[:-1, :]
+    edge[:, 1:] |= diff_x
+    edge[:, :-1] |= diff_x
+    edge[1:, :] |= diff_y
+    edge[:-1, :] |= diff_y
+    return edge
+
+
+def _neighbour_planes(plane: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(M, 9) planes seen at the 3x3 pixel centres around each (row, col): a sub-ray's candidates."""
+    padded = np.pad(plane, 1, mode="edge")
+    return np.stack([padded[rows + 1 + dy, cols + 1 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)], 1)
