@@ -68,7 +68,7 @@ def test_label_round_trips(name: str, args: dict[str, str]) -> None:
 def test_presets_and_overrides() -> None:
     plan = plan_from_options(preset="smoke", runs=3, sequences=["KITTI/07,TUM/fr2_desk_sparse"])
     assert plan.sequences == ("KITTI/07", "TUM/fr2_desk_sparse")
-    assert plan.runs == 3 and plan.max_frames == 20
+    assert plan.runs == 3 and plan.max_frames == 15
     assert [f.label for f in plan.filters] == ["none", "ggcm"]
     assert plan_from_options(preset="smoke", max_frames=0).max_frames is None
     # every filter of one run index shares the seed: the pairing of the paired test

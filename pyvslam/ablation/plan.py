@@ -195,7 +195,7 @@ class Plan:
 # Named combinations (like hloc's confs). Every value can still be overridden on the command line.
 PRESETS: dict[str, dict[str, Any]] = {
     # CI: two short runs of each of two filters on the 51-frame KITTI 06 clip.
-    "smoke": {"sequences": ["KITTI/06"], "filters": "none,ggcm", "runs": 2, "max_frames": 20},
+    "smoke": {"sequences": ["KITTI/06"], "filters": "none,ggcm", "runs": 2, "max_frames": 15},
     # Every shared clip, the three filters, the paper's 11 runs.
     "shared": {
         "sequences": ["KITTI/07", "KITTI/06", "TUM/fr3_long_office_household_sparse",

@@ -5,7 +5,8 @@ a median over runs with its spread, and "the filter helps" is a paired claim: ru
 seed are compared (filter minus baseline), and a Wilcoxon signed-rank test says how likely such
 differences are if the filter changed nothing. Two limits are stated rather than hidden: with few
 pairs no p-value can be small (the exact two-sided test on n pairs cannot go below 2 / 2**n),
-and pairs with exactly equal RMSE carry no sign and are dropped (the "wilcox" zero method).
+pairs with exactly equal RMSE carry no sign and are dropped (the "wilcox" zero method), and
+seeds that reproduce the very same runs are one measurement, not several.
 """
 
 from __future__ import annotations
@@ -108,12 +109,21 @@ def paired_test(baseline: dict[int, float], other: dict[int, float]) -> Paired:
     if nonzero.size == 0:
         return Paired(n, 0, median, 0, math.nan,
                       f"all {n} pairs identical: the filter changed nothing measurable")
+    distinct = len({(baseline[s], other[s]) for s in seeds})
+    if distinct == 1:
+        # Every seed reproduced the same two runs: one measurement n times, not n measurements.
+        return Paired(n, int(nonzero.size), median, better, math.nan,
+                      f"all {n} seeds gave the same pair of runs: one independent comparison, "
+                      "no test possible (the seed does not change the result)")
     from scipy.stats import wilcoxon
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         p = float(wilcoxon(nonzero, zero_method="wilcox").pvalue)
-    return Paired(n, int(nonzero.size), median, better, p, _verdict(nonzero.size, p, median))
+    note = _verdict(nonzero.size, p, median)
+    if distinct < n:
+        note += f"; only {distinct} of {n} seeds gave distinct pairs, so p is optimistic"
+    return Paired(n, int(nonzero.size), median, better, p, note)
 
 
 def _verdict(n_nonzero: int, p: float, median: float) -> str:
