@@ -25,6 +25,7 @@ def _dataset(args: argparse.Namespace) -> int:
         args.seq or list(SHARED_CLIPS), args.out, data_root=args.data_root, synth=args.synth,
         l=args.l, th=args.th, n=args.n, every=args.every, grouping=args.grouping,
         val_fraction=args.val_fraction, seed=args.seed, n_features=args.n_features,
+        max_boxes=args.max_boxes,
     )
     print(json.dumps({"frames": summary.frames, "boxes": summary.boxes}))
     print(f"wrote {summary.root / 'data.yaml'}")
@@ -70,6 +71,8 @@ def register(subparsers) -> None:
     p.add_argument("--n-features", type=int, default=2000, help="ORB features per frame")
     p.add_argument("--grouping", choices=("eq11", "raw"), default="eq11",
                    help="eq11: the paper's classes; raw: the l GGCM-E counts as classes")
+    p.add_argument("--max-boxes", type=int, default=None,
+                   help="at most this many boxes per frame, a seeded random subset (CPU training)")
     p.add_argument("--val-fraction", type=float, default=0.2)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_dataset)

@@ -98,6 +98,19 @@ def box_labels(
     return rows[ok]
 
 
+def thin_boxes(rows: np.ndarray, max_boxes: int | None, rng: np.random.Generator) -> np.ndarray:
+    """Drop exact duplicates (one inlier found at two pyramid levels), then keep a random subset.
+
+    A KITTI frame has ~800 patches; a YOLO batch of such frames makes ultralytics' label
+    assigner cost minutes per step on a CPU, so training sets cap the boxes per frame. A uniform
+    random subset keeps the class shares (Table 2) unchanged in expectation.
+    """
+    rows = np.unique(rows, axis=0) if len(rows) else rows
+    if max_boxes is not None and len(rows) > max_boxes:
+        rows = rows[np.sort(rng.choice(len(rows), size=max_boxes, replace=False))]
+    return rows
+
+
 def split_by_frame(keys: Sequence[str], val_fraction: float = 0.2, seed: int = 0) -> set[str]:
     """The keys (one per frame) that go to validation: a seeded permutation, round(f * N) of them.
 
@@ -189,6 +202,7 @@ def build_dataset(
     grouping: str = "eq11",
     val_fraction: float = 0.2,
     seed: int = 0,
+    max_boxes: int | None = None,
     collect=None,
 ) -> DatasetSummary:
     """Write a YOLO dataset from the semantic patches of some sequences.
@@ -198,7 +212,8 @@ def build_dataset(
         out: a new or empty folder.
         l, th, n, every, n_features: passed to ``semantic_filter.patches.collect_patches``.
         grouping: ``eq11`` (the paper's C classes) or ``raw`` (the l GGCM-E counts).
-        val_fraction, seed: the by-frame split.
+        val_fraction, seed: the by-frame split (the seed also picks the capped boxes).
+        max_boxes: at most this many boxes per frame (None: all); see :func:`thin_boxes`.
         collect: the patch collector (default ``collect_patches``), replaceable in tests.
 
     Returns:
@@ -210,6 +225,7 @@ def build_dataset(
     rows: dict[str, np.ndarray] = {}
     images: dict[str, np.ndarray] = {}
     summary = DatasetSummary(root=out, names=names)
+    rng = np.random.default_rng(seed)
     for name, frames in sources:
         store: dict[int, np.ndarray] = {}
         ps = _collect(
@@ -220,7 +236,8 @@ def build_dataset(
             image = store[int(index)]
             at = ps.frame == index
             key = f"{_slug(name)}_{int(index):06d}"
-            rows[key] = box_labels(ps.xy[at], ids[at], n, image.shape[1], image.shape[0])
+            labels = box_labels(ps.xy[at], ids[at], n, image.shape[1], image.shape[0])
+            rows[key] = thin_boxes(labels, max_boxes, rng)
             images[key] = image
         summary.sources.append(name)
         log.info("%s: %d frames, %d patches", name, len(np.unique(ps.frame)), len(ps.frame))
@@ -236,7 +253,8 @@ def build_dataset(
         summary.frames[split] += 1
         counts = np.bincount(label[:, 0].astype(np.int64), minlength=len(names))
         summary.boxes[split] = [a + int(b) for a, b in zip(summary.boxes[split], counts)]
-    extra = {"nc": len(names), "l": l, "th": th, "n": n, "grouping": grouping, "seed": seed}
+    extra = {"nc": len(names), "l": l, "th": th, "n": n, "grouping": grouping, "seed": seed,
+             "max_boxes": max_boxes}
     write_data_yaml(out, names, extra)
     (out / "summary.json").write_text(json.dumps(summary.to_json(), indent=2))
     return summary

@@ -58,7 +58,9 @@ class Detections:
         return len(self.cls)
 
 
-def letterbox(image: np.ndarray, imgsz: int) -> tuple[np.ndarray, float, tuple[int, int]]:
+def letterbox(
+    image: np.ndarray, imgsz: int
+) -> tuple[np.ndarray, tuple[float, float], tuple[int, int]]:
     """Resize keeping aspect and pad to a square, the way ultralytics' ``LetterBox`` does.
 
     Args:
@@ -66,14 +68,15 @@ def letterbox(image: np.ndarray, imgsz: int) -> tuple[np.ndarray, float, tuple[i
         imgsz: side of the square network input, pixels.
 
     Returns:
-        (imgsz, imgsz, 3) uint8 BGR, the scale ``gain`` (input px per image px) and the
-        ``(left, top)`` padding in input pixels.
+        (imgsz, imgsz, 3) uint8 BGR; the scales ``(gain_x, gain_y)`` (input px per image px,
+        per axis, because each resized side is rounded to whole pixels: ultralytics'
+        ``scale_boxes`` undoes them separately); the ``(left, top)`` padding in input pixels.
     """
     if image.ndim == 2:
         image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)  # training images were gray PNGs read as BGR
     h, w = image.shape[:2]
     gain = min(imgsz / h, imgsz / w)
-    new_w, new_h = int(round(w * gain)), int(round(h * gain))
+    new_w, new_h = max(int(round(w * gain)), 1), max(int(round(h * gain)), 1)
     dw, dh = (imgsz - new_w) / 2, (imgsz - new_h) / 2
     if (new_w, new_h) != (w, h):
         image = cv2.resize(image, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
@@ -83,7 +86,7 @@ def letterbox(image: np.ndarray, imgsz: int) -> tuple[np.ndarray, float, tuple[i
     out = cv2.copyMakeBorder(
         image, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(PAD_VALUE,) * 3
     )
-    return out, gain, (left, top)
+    return out, (new_w / w, new_h / h), (left, top)
 
 
 def to_blob(letterboxed: np.ndarray) -> np.ndarray:
@@ -121,7 +124,7 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
 
 def decode(
     output: np.ndarray,
-    gain: float,
+    gain: tuple[float, float],
     pad: tuple[int, int],
     shape: tuple[int, int],
     conf: float = 0.25,
@@ -146,7 +149,9 @@ def decode(
     # One NMS for all classes: boxes of different classes are shifted apart so they never overlap.
     kept = nms(xyxy + cls[:, None] * MAX_WH, best, iou)[:MAX_DET]
     xyxy, best, cls = xyxy[kept], best[kept], cls[kept]
-    xyxy = (xyxy - np.array([pad[0], pad[1], pad[0], pad[1]], np.float32)) / gain
+    xyxy = (xyxy - np.array([pad[0], pad[1], pad[0], pad[1]], np.float32)) / np.array(
+        [gain[0], gain[1], gain[0], gain[1]], np.float32
+    )
     h, w = shape
     xyxy[:, [0, 2]] = xyxy[:, [0, 2]].clip(0, w)
     xyxy[:, [1, 3]] = xyxy[:, [1, 3]].clip(0, h)

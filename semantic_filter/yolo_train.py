@@ -31,6 +31,11 @@ INSTALL_HINT = (
 )
 
 
+#: Detections kept per image in validation: a KITTI frame has ~800 patch boxes, ultralytics
+#: keeps 300 by default, which would cap recall near 40%.
+MAX_DET = 1000
+
+
 class TrainingError(ValueError):
     """Training or export cannot start: the extra is missing, or an input file is wrong."""
 
@@ -144,24 +149,29 @@ def train(
     yolo = _yolo()(model)
     args = dict(data=str(data_yaml), epochs=epochs, imgsz=imgsz, device=device, batch=batch,
                 workers=workers, seed=seed, project=str(out), name="train", exist_ok=True,
-                amp=False, plots=False, pretrained=False, verbose=False)
+                amp=False, plots=False, pretrained=False, verbose=False, max_det=MAX_DET)
     args.update(overrides)
     yolo.train(**args)
     best = out / "train" / "weights" / "best.pt"
-    rows = validate(best, data_yaml, imgsz=imgsz, device=device, out=out)
+    rows = validate(best, data_yaml, imgsz=imgsz, device=device, out=out,
+                    max_det=int(args.get("max_det", MAX_DET)))
     return {"weights": str(best), "metrics": [asdict(r) for r in rows]}
 
 
 def validate(
     weights: str | Path, data: str | Path, imgsz: int = 320, device: str = "cpu",
-    out: str | Path = "results/yolo_val",
+    out: str | Path = "results/yolo_val", max_det: int = 1000,
 ) -> list[ClassMetrics]:
-    """P/R/mAP@0.5 per class and overall on the validation split; writes ``out/metrics.*``."""
+    """P/R/mAP@0.5 per class and overall on the validation split; writes ``out/metrics.*``.
+
+    ``max_det`` is raised from ultralytics' 300 because a KITTI frame holds ~800 patches.
+    """
     out = Path(out).resolve()
     offline_environment(out)
     yolo = _yolo()(str(weights))
     res = yolo.val(data=str(data), imgsz=imgsz, device=device, batch=16, workers=0,
-                   plots=False, project=str(out), name="val", exist_ok=True, verbose=False)
+                   plots=False, project=str(out), name="val", exist_ok=True, verbose=False,
+                   max_det=max_det)
     rows = metrics_table(res)
     (out / "metrics.json").write_text(json.dumps([asdict(r) for r in rows], indent=2))
     (out / "metrics.md").write_text(format_table(rows) + "\n")
