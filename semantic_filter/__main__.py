@@ -24,12 +24,15 @@ def _open(args: argparse.Namespace):
 def _patches(args: argparse.Namespace) -> int:
     seq = _open(args)
     frames = ((f.index, f.image) for f in seq)
-    ps = collect_patches(frames, every=args.every, n=args.n, l=args.l, th=args.th,
-                         n_features=args.n_features)
+    ps = collect_patches(
+        frames, every=args.every, n=args.n, l=args.l, th=args.th, n_features=args.n_features
+    )
     ps.save(args.out)
     textured = int((ps.cls > 0).sum())
-    print(f"{args.seq}: {len(ps)} patches from {len(set(ps.frame.tolist()))} frame pairs "
-          f"({len(ps) - textured} of class 0 left out of the ratios); wrote {args.out}")
+    print(
+        f"{args.seq}: {len(ps)} patches from {len(set(ps.frame.tolist()))} frame pairs "
+        f"({len(ps) - textured} of class 0 left out of the ratios); wrote {args.out}"
+    )
     print(format_ratio_table(ps.class_ratios(), PAPER_TABLE2 if args.l == 16 else None))
     return 0
 
@@ -50,22 +53,34 @@ def _show(args: argparse.Namespace) -> int:
     else:
         raise GgcmError("show needs --image IMG or --seq NAME [--frame I]")
     drop = [int(c) for c in args.classes.split(",")] if args.classes else None
-    stats = show_classes(image, args.out, drop=drop, l=args.l, th=args.th, n=args.n,
-                         title=f"{what}: GGCM-E classes (l={args.l}, th={args.th}, n={args.n})")
-    print(f"{what}: class counts {stats['class_counts']}, dropped {stats['dropped']}; wrote {args.out}")
+    stats = show_classes(
+        image,
+        args.out,
+        drop=drop,
+        l=args.l,
+        th=args.th,
+        n=args.n,
+        title=f"{what}: GGCM-E classes (l={args.l}, th={args.th}, n={args.n})",
+    )
+    print(
+        f"{what}: class counts {stats['class_counts']}, dropped {stats['dropped']}; wrote {args.out}"
+    )
     return 0
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data-root", help="folder holding TUM/ and KITTI/ (default $PYVSLAM_DATA or ./data)")
+    p.add_argument(
+        "--data-root", help="folder holding TUM/ and KITTI/ (default $PYVSLAM_DATA or ./data)"
+    )
     p.add_argument("--n", type=int, default=33, help="patch side in pixels")
     p.add_argument("--l", type=int, default=16, help="regions per patch (9, 16, 25)")
     p.add_argument("--th", type=float, default=0.25, help="energy threshold of a textured region")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m semantic_filter",
-                                     description="GGCM-E semantic patches and filters.")
+    parser = argparse.ArgumentParser(
+        prog="python -m semantic_filter", description="GGCM-E semantic patches and filters."
+    )
     parser.add_argument("-v", "--verbose", action="store_true")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("patches", help="semantic patches from RANSAC inliers of frame pairs")
@@ -94,8 +109,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

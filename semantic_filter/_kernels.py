@@ -48,10 +48,8 @@ def _region_square_sum(img, r0, c0, h, w, levels, ftab, sbuf, hist):
             s = gx * gx + gy * gy
             sbuf[k] = s
             k += 1
-            if v > f_max:
-                f_max = v
-            if s > s_max:
-                s_max = s
+            f_max = max(f_max, v)
+            s_max = max(s_max, s)
     g_max = np.sqrt(np.float64(s_max))
     scale = np.float64(levels - 1)
     if s_max == 0:
@@ -84,8 +82,9 @@ def _patch_count(img, r0, c0, starts, sizes, levels, th, ftab, sbuf, hist):
         for b in range(len(starts)):
             h = sizes[a]
             w = sizes[b]
-            total = _region_square_sum(img, r0 + starts[a], c0 + starts[b], h, w, levels, ftab,
-                                       sbuf, hist)
+            total = _region_square_sum(
+                img, r0 + starts[a], c0 + starts[b], h, w, levels, ftab, sbuf, hist
+            )
             n_pix = h * w
             if np.float64(total) / np.float64(n_pix * n_pix) < th:
                 count += 1
@@ -110,6 +109,7 @@ def counts_at_corners(padded, corners_rc, starts, sizes, levels, th, ftab):
     sbuf = np.empty(sizes.max() * sizes.max(), dtype=np.int32)
     hist = np.zeros(levels * levels, dtype=np.int32)
     for p in range(corners_rc.shape[0]):
-        out[p] = _patch_count(padded, corners_rc[p, 0], corners_rc[p, 1], starts, sizes, levels,
-                              th, ftab, sbuf, hist)
+        out[p] = _patch_count(
+            padded, corners_rc[p, 0], corners_rc[p, 1], starts, sizes, levels, th, ftab, sbuf, hist
+        )
     return out

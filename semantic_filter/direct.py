@@ -32,14 +32,18 @@ class GgcmFilter:
 
     name = "ggcm"
 
-    def __init__(self, classes: Iterable[int] | None = None, l: int = 16, th: float = 0.25, n: int = 33):  # noqa: E741
+    def __init__(
+        self, classes: Iterable[int] | None = None, l: int = 16, th: float = 0.25, n: int = 33
+    ):
         check_params(n, l, th)
         self.l, self.th, self.n = int(l), float(th), int(n)
         top = class_count(self.l)
         self.classes = (top,) if classes is None else tuple(sorted({int(c) for c in classes}))
         bad = [c for c in self.classes if not 1 <= c <= top]
         if bad or not self.classes:
-            raise GgcmError(f"classes must be a non-empty subset of 1..{top} for l={l}, got {classes!r}")
+            raise GgcmError(
+                f"classes must be a non-empty subset of 1..{top} for l={l}, got {classes!r}"
+            )
         self._last = {"class_counts": [0] * (top + 1), "dropped": 0}
 
     @classmethod
@@ -50,13 +54,17 @@ class GgcmFilter:
         """
         unknown = sorted(set(args) - set(ARG_KEYS))
         if unknown:
-            raise GgcmError(f"ggcm filter: unknown argument(s) {unknown}; allowed: {', '.join(ARG_KEYS)}")
+            raise GgcmError(
+                f"ggcm filter: unknown argument(s) {unknown}; allowed: {', '.join(ARG_KEYS)}"
+            )
         try:
-            l = int(args.get("l", "16"))  # noqa: E741
+            l = int(args.get("l", "16"))
             th = float(args.get("th", "0.25"))
             n = int(args.get("n", "33"))
         except ValueError as exc:
-            raise GgcmError(f"ggcm filter: l and n must be integers and th a number ({exc})") from None
+            raise GgcmError(
+                f"ggcm filter: l and n must be integers and th a number ({exc})"
+            ) from None
         if "classes" not in args:
             return cls(None, l=l, th=th, n=n)
         spec = str(args["classes"]).strip()
@@ -65,7 +73,9 @@ class GgcmFilter:
         try:
             classes = [int(c) for c in spec.split(",") if c.strip()]
         except ValueError:
-            raise GgcmError(f"ggcm filter: classes must be like 6, 5,6 or all, got {spec!r}") from None
+            raise GgcmError(
+                f"ggcm filter: classes must be like 6, 5,6 or all, got {spec!r}"
+            ) from None
         return cls(classes, l=l, th=th, n=n)
 
     def classify(self, image: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
@@ -84,7 +94,9 @@ class GgcmFilter:
         drop = np.isin(cls, self.classes)
         counts = np.bincount(cls, minlength=class_count(self.l) + 1)
         self._last = {"class_counts": [int(c) for c in counts], "dropped": int(drop.sum())}
-        log.debug("ggcm filter: classes %s, dropped %d", self._last["class_counts"], self._last["dropped"])
+        log.debug(
+            "ggcm filter: classes %s, dropped %d", self._last["class_counts"], self._last["dropped"]
+        )
         return ~drop
 
     def stats(self) -> dict:

@@ -37,7 +37,7 @@ class GgcmError(ValueError):
     """A GGCM-E input or parameter is invalid (wrong dtype or shape, non-square l, tiny n)."""
 
 
-def grid_side(l: int) -> int:  # noqa: E741 (the paper's name)
+def grid_side(l: int) -> int:
     """sqrt(l) for a perfect square l >= 4, else GgcmError."""
     if isinstance(l, bool) or not isinstance(l, (int, np.integer)):
         raise GgcmError(f"l must be an integer perfect square (9, 16, 25), got {l!r}")
@@ -47,7 +47,7 @@ def grid_side(l: int) -> int:  # noqa: E741 (the paper's name)
     return side
 
 
-def check_params(n: int, l: int, th: float) -> int:  # noqa: E741
+def check_params(n: int, l: int, th: float) -> int:
     """Validate (n, l, th) and return the grid side sqrt(l).
 
     Every region must be at least 2 x 2 pixels, otherwise it has no gradient: n >= 2 sqrt(l).
@@ -100,7 +100,7 @@ def region_energy(region: np.ndarray, levels: int) -> float:
     return float(int((hist**2).sum())) / float(f.size**2)
 
 
-def ggcm_e_reference(patch: np.ndarray, l: int = 16, th: float = 0.25) -> int:  # noqa: E741
+def ggcm_e_reference(patch: np.ndarray, l: int = 16, th: float = 0.25) -> int:
     """GGCM-E of one (n, n) patch, written as plainly as the algorithm: the specification.
 
     Slow (about a millisecond a patch); :func:`ggcm_e` must give the same counts.
@@ -126,7 +126,7 @@ def _quantize_batch(x: np.ndarray, levels: int) -> np.ndarray:
     return np.where(m == 0, 1, q)
 
 
-def _ggcm_e_numpy(patches: np.ndarray, l: int, th: float) -> np.ndarray:  # noqa: E741
+def _ggcm_e_numpy(patches: np.ndarray, l: int, th: float) -> np.ndarray:
     """The algorithm vectorized over patches with numpy (one region of every patch at a time)."""
     side = check_params(patches.shape[1], l, th)
     starts, sizes = split_bounds(patches.shape[1], side)
@@ -165,7 +165,9 @@ def as_gray(image: np.ndarray, what: str = "image") -> np.ndarray:
     elif image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
     if image.ndim != 2:
-        raise GgcmError(f"{what}: expected an (H, W) gray or (H, W, 3) BGR image, got {image.shape}")
+        raise GgcmError(
+            f"{what}: expected an (H, W) gray or (H, W, 3) BGR image, got {image.shape}"
+        )
     return np.ascontiguousarray(image)
 
 
@@ -177,11 +179,13 @@ def _as_patch_stack(patches: np.ndarray) -> np.ndarray:
     if patches.ndim == 4 and patches.shape[3] in (3, 4) and len(patches):
         patches = np.stack([as_gray(p, "patch") for p in patches])
     if patches.ndim != 3 or patches.shape[1] != patches.shape[2]:
-        raise GgcmError(f"patches: expected an (N, n, n) stack of square patches, got {patches.shape}")
+        raise GgcmError(
+            f"patches: expected an (N, n, n) stack of square patches, got {patches.shape}"
+        )
     return np.ascontiguousarray(patches)
 
 
-def ggcm_e(patches: np.ndarray, l: int = 16, th: float = 0.25, method: str = "fast") -> np.ndarray:  # noqa: E741
+def ggcm_e(patches: np.ndarray, l: int = 16, th: float = 0.25, method: str = "fast") -> np.ndarray:
     """GGCM-E counts of a stack of square gray patches.
 
     Args:
@@ -210,13 +214,13 @@ def ggcm_e(patches: np.ndarray, l: int = 16, th: float = 0.25, method: str = "fa
     return counts_of_patches(patches, starts, sizes, int(l), float(th), _intensity_table(int(l)))
 
 
-def class_count(l: int = 16) -> int:  # noqa: E741
+def class_count(l: int = 16) -> int:
     """C, the number of texture classes for l (Eq. 11): 5 for 9, 6 for 16, 7 for 25."""
     c = grid_side(l) - 1
     return (l - 1) // c + 1
 
 
-def ggcm_classes(counts: np.ndarray, l: int = 16) -> np.ndarray:  # noqa: E741
+def ggcm_classes(counts: np.ndarray, l: int = 16) -> np.ndarray:
     """Class of each GGCM-E count (Eq. 11).
 
     Args:
@@ -293,7 +297,7 @@ def ggcm_e_at(
     image: np.ndarray,
     points_xy: np.ndarray,
     n: int = 33,
-    l: int = 16,  # noqa: E741
+    l: int = 16,
     th: float = 0.25,
 ) -> np.ndarray:
     """GGCM-E of the n x n patch around each keypoint of one image (no patch copies are made).
@@ -313,4 +317,6 @@ def ggcm_e_at(
     from ._kernels import counts_at_corners
 
     starts, sizes = split_bounds(n, side)
-    return counts_at_corners(padded, corners, starts, sizes, int(l), float(th), _intensity_table(int(l)))
+    return counts_at_corners(
+        padded, corners, starts, sizes, int(l), float(th), _intensity_table(int(l))
+    )

@@ -18,7 +18,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .ggcm import GgcmError, as_gray, check_params, class_count, extract_patches, ggcm_classes, ggcm_e_at
+from .ggcm import (
+    GgcmError,
+    as_gray,
+    check_params,
+    class_count,
+    extract_patches,
+    ggcm_classes,
+    ggcm_e_at,
+)
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +53,7 @@ class PatchSet:
     cls: np.ndarray
     patches: np.ndarray
     n: int
-    l: int  # noqa: E741 (the paper's name)
+    l: int
     th: float
 
     def __post_init__(self) -> None:
@@ -121,13 +129,13 @@ def _read_index(path: Path) -> list[tuple[int, float, float, int, int]]:
                 f, x, y, g, c = row
                 rows.append((int(f), float(x), float(y), int(g), int(c)))
             except ValueError:
-                raise GgcmError(f"{path}:{line}: expected frame,x,y,ggcm,class, got {row}") from None
+                raise GgcmError(
+                    f"{path}:{line}: expected frame,x,y,ggcm,class, got {row}"
+                ) from None
         return rows
 
 
-def inlier_points(
-    first: np.ndarray, second: np.ndarray, n_features: int = 2000
-) -> np.ndarray:
+def inlier_points(first: np.ndarray, second: np.ndarray, n_features: int = 2000) -> np.ndarray:
     """Keypoints of ``first`` that match ``second`` consistently with a fundamental matrix.
 
     ORB (``n_features``), BFMatcher Hamming with cross-check, then cv2.findFundamentalMat with
@@ -160,7 +168,7 @@ def collect_patches(
     frames: Iterable[tuple[int, np.ndarray]],
     every: int = 1,
     n: int = 33,
-    l: int = 16,  # noqa: E741
+    l: int = 16,
     th: float = 0.25,
     n_features: int = 2000,
 ) -> PatchSet:
@@ -200,11 +208,17 @@ def collect_patches(
     return _assemble(parts, n, l, th)
 
 
-def _assemble(parts: dict[str, list[np.ndarray]], n: int, l: int, th: float) -> PatchSet:  # noqa: E741
+def _assemble(parts: dict[str, list[np.ndarray]], n: int, l: int, th: float) -> PatchSet:
     if not parts["frame"]:
         return PatchSet(
-            frame=np.zeros(0, np.int64), xy=np.zeros((0, 2), np.float32), ggcm=np.zeros(0, np.int64),
-            cls=np.zeros(0, np.int64), patches=np.zeros((0, n, n), np.uint8), n=n, l=l, th=th,
+            frame=np.zeros(0, np.int64),
+            xy=np.zeros((0, 2), np.float32),
+            ggcm=np.zeros(0, np.int64),
+            cls=np.zeros(0, np.int64),
+            patches=np.zeros((0, n, n), np.uint8),
+            n=n,
+            l=l,
+            th=th,
         )
     ggcm = np.concatenate(parts["ggcm"])
     return PatchSet(
@@ -225,7 +239,9 @@ def format_ratio_table(ratios: dict[int, float], paper: dict[int, float] | None 
     rule = "|---" * (len(ratios) + 1) + "|"
     rows = ["| ours (%) | " + " | ".join(f"{100 * r:.1f}" for r in ratios.values()) + " |"]
     if paper:
-        rows.append("| paper (%) | " + " | ".join(f"{paper.get(c, 0.0):.1f}" for c in ratios) + " |")
+        rows.append(
+            "| paper (%) | " + " | ".join(f"{paper.get(c, 0.0):.1f}" for c in ratios) + " |"
+        )
     return "\n".join([head, rule, *rows])
 
 

@@ -18,7 +18,7 @@ from .ggcm import as_gray, class_count, grid_side
 log = logging.getLogger(__name__)
 
 
-def class_labels(l: int = 16) -> list[str]:  # noqa: E741
+def class_labels(l: int = 16) -> list[str]:
     """A name per class 0..C, with the GGCM-E counts it holds, e.g. ``"1: GGCM-E 1-3"``."""
     c = grid_side(l) - 1
     top = class_count(l)
@@ -34,7 +34,7 @@ def show_classes(
     image: np.ndarray,
     out: str | Path,
     drop: Iterable[int] | None = None,
-    l: int = 16,  # noqa: E741
+    l: int = 16,
     th: float = 0.25,
     n: int = 33,
     n_features: int = 2000,
@@ -72,11 +72,20 @@ def show_classes(
     for k, name in enumerate(class_labels(l)):
         sel = cls == k
         ax.scatter(pts[sel, 0], pts[sel, 1], s=9, color=colours[k], label=f"{name} ({sel.sum()})")
-    ax.scatter(pts[dropped, 0], pts[dropped, 1], s=22, marker="x", color="red", linewidths=0.8,
-               label=f"dropped, classes {','.join(map(str, flt.classes))} ({dropped.sum()})")
+    ax.scatter(
+        pts[dropped, 0],
+        pts[dropped, 1],
+        s=22,
+        marker="x",
+        color="red",
+        linewidths=0.8,
+        label=f"dropped, classes {','.join(map(str, flt.classes))} ({dropped.sum()})",
+    )
     ax.set_axis_off()
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=4, fontsize=7, frameon=False)
-    ax.set_title(title or f"GGCM-E classes (l={l}, th={th}, n={n}) of {len(pts)} ORB keypoints", fontsize=9)
+    ax.set_title(
+        title or f"GGCM-E classes (l={l}, th={th}, n={n}) of {len(pts)} ORB keypoints", fontsize=9
+    )
     fig.tight_layout()
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)

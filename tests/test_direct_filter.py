@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from semantic_filter import GgcmError, GgcmFilter, ggcm_classes, ggcm_e, extract_patches
+from semantic_filter import GgcmError, GgcmFilter, extract_patches, ggcm_classes, ggcm_e
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +84,9 @@ def test_pyvslam_builds_it_through_the_hook(scene):
     img, pts = scene
     flt = filters.make_filter("ggcm", {"classes": "5,6"})
     assert isinstance(flt, filters.KeypointFilter) and flt.name == "ggcm"
-    mask = filters.validate_keep_mask(flt, flt.keep(img, pts, np.zeros(len(pts), np.float32)), len(pts))
+    mask = filters.validate_keep_mask(
+        flt, flt.keep(img, pts, np.zeros(len(pts), np.float32)), len(pts)
+    )
     assert mask.sum() == len(pts) - flt.stats()["dropped"]
     with pytest.raises(filters.FilterError):
         filters.make_filter("ggcm", {"classes": "9"})

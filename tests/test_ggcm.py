@@ -31,8 +31,8 @@ def test_flat_patch_has_no_textured_region(method, value):
 
 
 @pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("l", [9, 16, 25])  # noqa: E741
-def test_uniform_noise_is_textured_everywhere(method, l):  # noqa: E741
+@pytest.mark.parametrize("l", [9, 16, 25])
+def test_uniform_noise_is_textured_everywhere(method, l):
     assert ggcm_e(noise((5, 33, 33)), l=l, method=method).tolist() == [l] * 5
 
 
@@ -75,14 +75,14 @@ def test_threshold_decides_textured():
 
 
 @pytest.mark.parametrize(
-    "l, table",  # noqa: E741
+    "l, table",
     [
         (9, [0, 1, 1, 2, 2, 3, 3, 4, 4, 5]),
         (16, [0, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5, 6]),
         (25, [0] + [1] * 4 + [2] * 4 + [3] * 4 + [4] * 4 + [5] * 4 + [6] * 4 + [7]),
     ],
 )
-def test_class_tables(l, table):  # noqa: E741
+def test_class_tables(l, table):
     assert ggcm_classes(np.arange(l + 1), l=l).tolist() == table
     assert class_count(l) == max(table)
 

@@ -21,7 +21,9 @@ def mixed_patches(count: int, n: int, seed: int) -> np.ndarray:
             lo, hi = sorted(rng.integers(0, 256, 2))
             p = rng.integers(lo, hi + 1, (n, n))
         elif kind == 1:
-            p = cv2.GaussianBlur(rng.integers(0, 256, (n, n)).astype(np.uint8), (0, 0), rng.uniform(0.5, 4))
+            p = cv2.GaussianBlur(
+                rng.integers(0, 256, (n, n)).astype(np.uint8), (0, 0), rng.uniform(0.5, 4)
+            )
         elif kind == 2:
             p = np.add.outer(np.arange(n) * rng.integers(0, 8), np.arange(n) * rng.integers(0, 8))
         elif kind == 3:
@@ -37,8 +39,8 @@ def mixed_patches(count: int, n: int, seed: int) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("l, n, th", [(16, 33, 0.25), (9, 33, 0.2), (25, 31, 0.3), (16, 20, 0.25)])  # noqa: E741
-def test_fast_and_numpy_equal_reference_on_random_patches(l, n, th):  # noqa: E741
+@pytest.mark.parametrize("l, n, th", [(16, 33, 0.25), (9, 33, 0.2), (25, 31, 0.3), (16, 20, 0.25)])
+def test_fast_and_numpy_equal_reference_on_random_patches(l, n, th):
     patches = mixed_patches(400, n, seed=l + n)
     ref = ggcm_e(patches, l=l, th=th, method="reference")
     assert np.array_equal(ggcm_e(patches, l=l, th=th, method="fast"), ref)
@@ -58,7 +60,9 @@ def test_fast_equals_reference_on_real_frames(shared_data):
         shared_data / "KITTI/sequences/07/image_0/000000.png",
         shared_data / "KITTI/sequences/06/image_0/000010.png",
     ]
-    tum = sorted((shared_data / "TUM/rgbd_dataset_freiburg3_long_office_household_sparse/rgb").glob("*.png"))
+    tum = sorted(
+        (shared_data / "TUM/rgbd_dataset_freiburg3_long_office_household_sparse/rgb").glob("*.png")
+    )
     images.append(tum[0])
     orb = cv2.ORB_create(2000)
     for path in images:

@@ -51,9 +51,14 @@ def test_collect_patches_on_kitti07(shared_data):
 
 def test_class_ratios_exclude_class_zero():
     ps = PatchSet(
-        frame=np.zeros(5, np.int64), xy=np.zeros((5, 2), np.float32),
-        ggcm=np.array([0, 0, 16, 16, 5]), cls=np.array([0, 0, 6, 6, 2]),
-        patches=np.zeros((5, 33, 33), np.uint8), n=33, l=16, th=0.25,
+        frame=np.zeros(5, np.int64),
+        xy=np.zeros((5, 2), np.float32),
+        ggcm=np.array([0, 0, 16, 16, 5]),
+        cls=np.array([0, 0, 6, 6, 2]),
+        patches=np.zeros((5, 33, 33), np.uint8),
+        n=33,
+        l=16,
+        th=0.25,
     )
     assert ps.class_ratios() == {1: 0.0, 2: 1 / 3, 3: 0.0, 4: 0.0, 5: 0.0, 6: 2 / 3}
 
@@ -68,9 +73,14 @@ def test_save_load_round_trip(tmp_path):
     rng = np.random.default_rng(0)
     ggcm = rng.integers(0, 17, 40)
     ps = PatchSet(
-        frame=rng.integers(0, 100, 40), xy=rng.uniform(0, 1000, (40, 2)).astype(np.float32),
-        ggcm=ggcm, cls=ggcm_classes(ggcm), patches=rng.integers(0, 256, (40, 33, 33), dtype=np.uint8),
-        n=33, l=16, th=0.25,
+        frame=rng.integers(0, 100, 40),
+        xy=rng.uniform(0, 1000, (40, 2)).astype(np.float32),
+        ggcm=ggcm,
+        cls=ggcm_classes(ggcm),
+        patches=rng.integers(0, 256, (40, 33, 33), dtype=np.uint8),
+        n=33,
+        l=16,
+        th=0.25,
     )
     ps.save(tmp_path / "out")
     back = PatchSet.load(tmp_path / "out")
@@ -84,8 +94,14 @@ def test_save_load_round_trip(tmp_path):
 
 def test_load_reports_the_bad_row(tmp_path):
     ps = PatchSet(
-        frame=np.zeros(2, np.int64), xy=np.zeros((2, 2), np.float32), ggcm=np.zeros(2, np.int64),
-        cls=np.zeros(2, np.int64), patches=np.zeros((2, 33, 33), np.uint8), n=33, l=16, th=0.25,
+        frame=np.zeros(2, np.int64),
+        xy=np.zeros((2, 2), np.float32),
+        ggcm=np.zeros(2, np.int64),
+        cls=np.zeros(2, np.int64),
+        patches=np.zeros((2, 33, 33), np.uint8),
+        n=33,
+        l=16,
+        th=0.25,
     )
     ps.save(tmp_path)
     index = tmp_path / "index.csv"
@@ -100,6 +116,12 @@ def test_load_reports_the_bad_row(tmp_path):
 def test_mismatched_lengths_are_rejected():
     with pytest.raises(GgcmError, match="xy"):
         PatchSet(
-            frame=np.zeros(3, np.int64), xy=np.zeros((2, 2), np.float32), ggcm=np.zeros(3, np.int64),
-            cls=np.zeros(3, np.int64), patches=np.zeros((3, 33, 33), np.uint8), n=33, l=16, th=0.25,
+            frame=np.zeros(3, np.int64),
+            xy=np.zeros((2, 2), np.float32),
+            ggcm=np.zeros(3, np.int64),
+            cls=np.zeros(3, np.int64),
+            patches=np.zeros((3, 33, 33), np.uint8),
+            n=33,
+            l=16,
+            th=0.25,
         )
