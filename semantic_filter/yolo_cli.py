@@ -7,7 +7,9 @@ or :mod:`semantic_filter.yolo_train` (the latter needs the optional ``train`` ex
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import sys
 
 #: Every clip in ../shared/data, the default sources of the training set.
 SHARED_CLIPS = (
@@ -18,6 +20,25 @@ SHARED_CLIPS = (
 )
 
 
+def _one_line(func):
+    """Print the YOLO modules' own errors (all ValueError subclasses) as one line, exit 1."""
+
+    @functools.wraps(func)
+    def run(args: argparse.Namespace) -> int:
+        from .yolo_dataset import DatasetBuildError
+        from .yolo_onnx import ModelLoadError
+        from .yolo_train import TrainingError
+
+        try:
+            return func(args)
+        except (DatasetBuildError, TrainingError, ModelLoadError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+
+    return run
+
+
+@_one_line
 def _dataset(args: argparse.Namespace) -> int:
     from .yolo_dataset import export_dataset
 
@@ -32,6 +53,7 @@ def _dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+@_one_line
 def _train(args: argparse.Namespace) -> int:
     from .yolo_train import format_table, train, ClassMetrics
 
@@ -42,6 +64,7 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+@_one_line
 def _val(args: argparse.Namespace) -> int:
     from .yolo_train import format_table, validate
 
@@ -50,6 +73,7 @@ def _val(args: argparse.Namespace) -> int:
     return 0
 
 
+@_one_line
 def _export(args: argparse.Namespace) -> int:
     from .yolo_train import export_onnx
 

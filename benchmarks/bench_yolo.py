@@ -1,0 +1,68 @@
+"""Speed of the YOLO filter (onnxruntime, CPU) and the effect of ``every=k`` on the VO's ATE.
+
+    python benchmarks/bench_yolo.py --data-root ../shared/data [--threads 2] [--frames 60]
+    python benchmarks/bench_yolo.py --data-root ../shared/data --ate --every 1 3
+
+Speed: milliseconds per KITTI 07 frame (1226 x 370) of ``YoloFilter.keep`` on 2000 keypoints
+(letterbox + network + decode + mask), after 5 warm-up frames; median and 90th percentile.
+ATE: ``pyvslam.run`` on KITTI 07 with the filter, for each ``every``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def speed(data_root: str, threads: int, frames: int, every: int) -> dict:
+    from pyvslam.datasets import open_sequence
+
+    from semantic_filter.yolo_onnx import YoloFilter
+
+    seq = open_sequence("KITTI/07", data_root=data_root)
+    flt = YoloFilter(threads=threads, every=every)
+    rng = np.random.default_rng(0)
+    images = [seq.frame(i).image for i in range(min(frames + 5, len(seq)))]
+    h, w = images[0].shape
+    pts = np.column_stack([rng.uniform(0, w, 2000), rng.uniform(0, h, 2000)]).astype(np.float32)
+    sizes = np.full(2000, 31.0, np.float32)
+    times = []
+    for i, image in enumerate(images):
+        t0 = time.perf_counter()
+        flt.keep(image, pts, sizes)
+        if i >= 5:
+            times.append(1000 * (time.perf_counter() - t0))
+    t = np.asarray(times)
+    return {"frames": len(t), "threads": threads, "every": every,
+            "median_ms": round(float(np.median(t)), 2), "p90_ms": round(float(np.percentile(t, 90)), 2),
+            "mean_ms": round(float(t.mean()), 2)}
+
+
+def ate(data_root: str, every: int) -> dict:
+    import pyvslam
+
+    res = pyvslam.run("KITTI/07", data_root=data_root, filter="yolo",
+                      filter_args={"every": str(every)}, write=False)
+    return {"every": every, "ate_rmse_m": None if res.ate is None else round(res.ate.rmse, 3),
+            "counts": res.counts, "seconds": round(res.seconds, 1)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--data-root", required=True)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--every", type=int, nargs="+", default=[1])
+    p.add_argument("--ate", action="store_true", help="also run the VO for each --every")
+    args = p.parse_args()
+    for k in args.every:
+        print(json.dumps(speed(args.data_root, args.threads, args.frames, k)))
+        if args.ate:
+            print(json.dumps(ate(args.data_root, k)))
+
+
+if __name__ == "__main__":
+    main()
