@@ -112,7 +112,8 @@ def _open_text(source: Source) -> Iterator[tuple[IO[str], str]]:
     path = Path(source)  # type: ignore[arg-type]
     if not path.is_file():
         raise TrajectoryFileError(f"trajectory file {path} not found")
-    with open(path, encoding="utf-8") as handle:
+    # Undecodable bytes become U+FFFD, so the row holding them is rejected with its line number.
+    with open(path, encoding="utf-8", errors="replace") as handle:
         yield handle, str(path)
 
 
