@@ -7,6 +7,7 @@ that names the key and the keys allowed at that level.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from pathlib import Path
 from typing import Any
@@ -113,7 +114,7 @@ def _coerce(value: Any, target: type, key: str) -> Any:
                 if low in ("0", "false", "no", "off"):
                     return False
                 raise ValueError(value)
-            return target(value)
+            value = target(value)
         except ValueError:
             raise ConfigError(f"config key {key!r} expects {target.__name__}, got {value!r}") from None
     if target is float and isinstance(value, int) and not isinstance(value, bool):
@@ -122,6 +123,8 @@ def _coerce(value: Any, target: type, key: str) -> Any:
         raise ConfigError(f"config key {key!r} expects {target.__name__}, got {value!r}")
     if target is int and isinstance(value, bool):
         raise ConfigError(f"config key {key!r} expects int, got {value!r}")
+    if isinstance(value, float) and math.isnan(value):  # NaN passes no comparison: never valid
+        raise ConfigError(f"config key {key!r} expects a number, got NaN")
     return value
 
 
