@@ -152,6 +152,8 @@ def execute(payloads: list[Payload], fn: JobFn, executor: str = "process", jobs:
         raise ConfigError(f"--jobs must be at least 1, got {jobs}")
     if address is not None and executor != "ray":
         raise ConfigError("--address is for --executor ray only")
+    if not payloads:
+        return iter(())
     if executor == "ray":
         return run_ray(payloads, fn, jobs, address)
     if executor == "serial" or jobs == 1:
