@@ -1,0 +1,159 @@
+"""Interruptions of real runs: SIGINT / SIGTERM, a second run on the same folder, a full disk.
+
+The runs are real processes (``python -m pyvslam ...``) over the demo clip. The VO's speed on a
+busy machine is unknown, so no test sleeps a fixed time: each waits until the run's progress bar
+shows frames being processed (or until a run's files appear), then acts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections import namedtuple
+from pathlib import Path
+
+import pytest
+
+from pyvslam import cli
+from pyvslam import io as pio
+from pyvslam.ablation import ablate, plan_from_options
+
+WAIT_S = 180  # generous: the machine may be shared by several test runs
+FAST = ["--set", "features.n_features=800"]
+
+
+def start(args: list[str], log: Path, cwd: Path) -> subprocess.Popen:
+    """``python -m pyvslam ARGS`` with stdout and stderr into ``log``."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    with open(log, "wb") as handle:
+        return subprocess.Popen([sys.executable, "-m", "pyvslam", *args], stdout=handle,
+                                stderr=subprocess.STDOUT, cwd=cwd, env=env)
+
+
+def wait_for(condition, proc: subprocess.Popen, what: str) -> None:
+    """Poll ``condition()`` until true; fail if the process ends first or WAIT_S pass."""
+    deadline = time.monotonic() + WAIT_S
+    while not condition():
+        if proc.poll() is not None:
+            pytest.fail(f"the run ended (exit {proc.returncode}) before {what}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def frames_shown(log: Path) -> int:
+    """The largest frame count the run's progress bar has printed so far."""
+    text = log.read_bytes().decode("utf-8", errors="replace")
+    counts = [int(n) for n in re.findall(r"(\d+)/\d+ \[", text)]
+    return max(counts, default=0)
+
+
+def finish(proc: subprocess.Popen) -> int:
+    try:
+        return proc.wait(timeout=WAIT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail("the run did not stop after the signal")
+
+
+def assert_valid_partial(out: Path) -> dict:
+    """run.json says partial and agrees with trajectory.tum; nothing half-written is left."""
+    record = json.loads((out / "run.json").read_text())
+    assert record["partial"] is True
+    assert 2 <= record["frames_processed"] < record["frames_total"]
+    assert [f["index"] for f in record["frames"]] == list(range(record["frames_processed"]))
+    traj = pio.read_tum(out / "trajectory.tum")
+    assert len(traj) == record["frames_posed"]
+    assert len(pio.read_tum(out / "keyframes.tum")) >= 0
+    assert not list(out.glob(".*.tmp")), "a temporary file was left behind"
+    assert not (out / ".lock").exists(), "the lock must be released on interrupt"
+    return record
+
+
+def test_sigint_leaves_a_valid_partial_run(tmp_path):
+    out, log = tmp_path / "out", tmp_path / "log.txt"
+    proc = start(["run", "--max-frames", "60", "--out", str(out), *FAST], log, tmp_path)
+    wait_for(lambda: frames_shown(log) >= 2, proc, "two frames were processed")
+    proc.send_signal(signal.SIGINT)
+    assert finish(proc) == 130
+    assert_valid_partial(out)
+    assert "interrupted" in log.read_text(errors="replace")
+
+
+def test_second_run_on_the_same_folder_is_refused_then_sigterm(tmp_path):
+    out = tmp_path / "out"
+    first = start(["run", "--max-frames", "60", "--out", str(out), *FAST], tmp_path / "a.txt",
+                  tmp_path)
+    wait_for(lambda: frames_shown(tmp_path / "a.txt") >= 2, first, "two frames were processed")
+    second = subprocess.run(
+        [sys.executable, "-m", "pyvslam", "run", "--max-frames", "5", "--out", str(out)],
+        capture_output=True, text=True, cwd=tmp_path, timeout=WAIT_S,
+    )
+    assert second.returncode == 1
+    error_lines = [line for line in second.stderr.splitlines() if line.startswith("error:")]
+    assert len(error_lines) == 1 and f"in use by another run (pid {first.pid})" in error_lines[0]
+    assert first.poll() is None, "the first run must be untouched by the refused one"
+    first.send_signal(signal.SIGTERM)
+    assert finish(first) == 130
+    record = assert_valid_partial(out)
+    assert record["seed"] == 0 and record["frames_total"] == 100  # the first run's own record
+
+
+def test_sigint_during_ablate_keeps_finished_runs(tmp_path):
+    out, log = tmp_path / "abl", tmp_path / "log.txt"
+    args = ["ablate", "--seq", "demo", "--filters", "none", "--runs", "2", "--max-frames", "8",
+            "--out", str(out), "--executor", "serial", "--no-progress", *FAST]
+    proc = start(args, log, tmp_path)
+    run0 = out / "runs" / "demo" / "none" / "run00"
+    run1 = run0.parent / "run01"
+    wait_for(lambda: (run0 / "outcome.json").exists() and (run1 / ".lock").exists(), proc,
+             "the second run started")
+    time.sleep(0.5)  # let it get past its set-up into the frames
+    proc.send_signal(signal.SIGINT)
+    assert finish(proc) == 130
+    assert json.loads((run0 / "outcome.json").read_text())["status"] == "ok"
+    assert not (run1 / "outcome.json").exists(), "an interrupted run must not look finished"
+    record = json.loads((run1 / "run.json").read_text())
+    assert record["partial"] is True
+    assert len(pio.read_tum(run1 / "trajectory.tum")) == record["frames_posed"]
+    assert not (out / ".lock").exists() and not (run1 / ".lock").exists()
+    # A resume would run exactly the interrupted run: the finished one is kept as it was.
+    plan = plan_from_options(sequences=["demo"], filters=["none"], runs=2, max_frames=8,
+                             config={"features.n_features": "800"})
+    outcomes = ablate(plan, out, run_nothing=True, report=False).outcomes
+    assert outcomes[0]["status"] == "ok" and outcomes[1] is None
+
+
+DiskUsage = namedtuple("DiskUsage", "total used free")
+
+
+@pytest.mark.parametrize("problem", ["full", "unwritable", "below_a_file"])
+def test_unusable_output_folder_fails_before_any_frame(tmp_path, monkeypatch, capsys, problem):
+    import pyvslam.odometry
+    import pyvslam.results
+
+    def no_frames(*args, **kwargs):
+        raise AssertionError("a frame was processed although the output folder is unusable")
+
+    monkeypatch.setattr(pyvslam.odometry.VisualOdometry, "process", no_frames)
+    out = tmp_path / "out"
+    if problem == "full":
+        monkeypatch.setattr(pyvslam.results.shutil, "disk_usage",
+                            lambda path: DiskUsage(10**9, 10**9 - 4096, 4096))
+    elif problem == "unwritable":  # root may write anywhere, so the check itself is simulated
+        monkeypatch.setattr(pyvslam.results.os, "access", lambda path, mode: False)
+    else:
+        (tmp_path / "afile").write_text("x")
+        out = tmp_path / "afile" / "out"
+    code = cli.main(["run", "--no-progress", "--max-frames", "3", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and err.count("\n") == 0 and err.startswith("error:")
+    words = {"full": "KiB free", "unwritable": "not writable", "below_a_file": "cannot create"}
+    assert words[problem] in err and str(out) in err
+    assert not out.exists() or sorted(os.listdir(out)) == []
