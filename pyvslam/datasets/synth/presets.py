@@ -32,18 +32,18 @@ class Preset:
     name: str
     fps: float
     path: Callable[[int], Trajectory]
-    scene: Callable[[int, Trajectory, list[np.ndarray]], Scene]
+    scene: Callable[[int, Trajectory, list[np.ndarray], float], Scene]  # seed, path, photos, detail
 
 
 def get_preset(name: str) -> Preset:
     """The preset called ``name``, or ConfigError listing the allowed names."""
     builders = {
-        "drive": Preset("drive", trajectories.DRIVE["fps"], trajectories.drive, lambda s, t, p: street(s, t, p, False)),
+        "drive": Preset("drive", trajectories.DRIVE["fps"], trajectories.drive, lambda s, t, p, d: street(s, t, p, d, False)),
         "drive_foliage": Preset(
-            "drive_foliage", trajectories.DRIVE["fps"], trajectories.drive, lambda s, t, p: street(s, t, p, True)
+            "drive_foliage", trajectories.DRIVE["fps"], trajectories.drive, lambda s, t, p, d: street(s, t, p, d, True)
         ),
-        "sweep": Preset("sweep", 30.0, trajectories.sweep, lambda s, t, p: room(s, t, p, False)),
-        "sweep_foliage": Preset("sweep_foliage", 30.0, trajectories.sweep, lambda s, t, p: room(s, t, p, True)),
+        "sweep": Preset("sweep", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, False)),
+        "sweep_foliage": Preset("sweep_foliage", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, True)),
     }
     if name not in builders:
         raise ConfigError(f"unknown synth preset {name!r}; allowed: {', '.join(PRESETS)}")
@@ -55,12 +55,15 @@ class _Painter:
 
     Each surface draws its texture from ``default_rng([seed, key])`` with a fixed ``key``, so
     a surface looks the same in a preset and in its foliage twin unless its texture is swapped.
+    ``detail`` scales every texture's resolution (1 for 640-pixel-wide images; smaller images
+    need fewer texels), leaving the geometry as it is.
     """
 
-    def __init__(self, seed: int, photos: list[np.ndarray]) -> None:
+    def __init__(self, seed: int, photos: list[np.ndarray], detail: float = 1.0) -> None:
         self.builder = SceneBuilder()
         self.seed = seed
         self.photos = photos
+        self.detail = detail
 
     def rng(self, key: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, key])
@@ -68,6 +71,7 @@ class _Painter:
     def rect(self, key: int, kind: str, corner, edge_u, edge_v, tpm: float) -> None:
         """Add a rectangle with a texture of ``kind`` sized to cover it once at ``tpm``."""
         size = (float(np.linalg.norm(edge_u)), float(np.linalg.norm(edge_v)))
+        tpm *= self.detail
         shape = (max(8, int(np.ceil(size[1] * tpm))), max(8, int(np.ceil(size[0] * tpm))))
         image, dense = self.make(kind, self.rng(key), shape)
         index = self.builder.texture(image)
@@ -125,25 +129,26 @@ def _facade_line(p: _Painter, key: int, start, direction, length: float, away, f
         seg = min(float(rng.uniform(8.0, 18.0)), length - done)
         setback = float(rng.choice([0.0, 0.8, 1.6]))
         height = float(rng.uniform(8.0, 14.0))
+        dense_front, leafy, hedge = rng.uniform(size=3)  # drawn always: same layout in both twins
         kind = "collage"
-        if foliage and rng.uniform() < 0.45:
-            kind = "foliage" if rng.uniform() < 0.6 else "tiles"
+        if foliage and dense_front < 0.6:
+            kind = "foliage" if leafy < 0.7 else "tiles"
         a = start + direction * done + away * setback
         b = a + direction * seg
         _wall_along(p, key + 10 * i + 1, a, b, ground, height, kind, 50.0)
         if setback != last_setback and i > 0:  # the side wall between two setbacks
             c = start + direction * done + away * last_setback
             _wall_along(p, key + 10 * i + 2, c, a, ground, height, "blocks", 50.0)
-        if foliage and rng.uniform() < 0.7:
+        if foliage and hedge < 0.8:
             hedge_a = start + direction * (done + 0.5) - away * 0.6
-            _wall_along(p, key + 10 * i + 3, hedge_a, hedge_a + direction * (seg - 1.0), ground, 1.5, "foliage", 50.0)
+            _wall_along(p, key + 10 * i + 3, hedge_a, hedge_a + direction * (seg - 1.0), ground, 2.0, "foliage", 50.0)
         done, last_setback, i = done + seg, setback, i + 1
 
 
-def street(seed: int, path: Trajectory, photos: list[np.ndarray], foliage: bool) -> Scene:
+def street(seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, foliage: bool) -> Scene:
     """The drive's street: road, facades on both sides of both legs, an end wall, parked boxes."""
     d = trajectories.DRIVE
-    p = _Painter(seed, photos)
+    p = _Painter(seed, photos, detail)
     half = 7.0  # metres from the road centre to the building line
     cross_z = d["straight_m"] + d["turn_radius_m"]  # z of the second leg's centre line
     leg2 = max(0.0, path.positions[:, 0].min() * -1.0) + 40.0  # how far the second leg reaches (x < 0)
@@ -169,16 +174,17 @@ def street(seed: int, path: Trajectory, photos: list[np.ndarray], foliage: bool)
 def _ground(p: _Painter, ground_y: float, x_range, z_range) -> None:
     """The road: one large repeating asphalt texture (its period, 34 m, exceeds any view of it)."""
     rng = p.rng(7)
-    image = tx.asphalt(rng, (2048, 2048))
+    side = 2 ** int(np.clip(np.round(np.log2(2048 * p.detail)), 6, 11))  # a power of 2 tiles cleanly
+    image = tx.asphalt(rng, (side, side))
     index = p.builder.texture(image, wrap=True)
     x0, x1 = x_range
     z0, z1 = z_range
-    p.builder.rect((x0, ground_y, z0), (x1 - x0, 0, 0), (0, 0, z1 - z0), index, 60.0, False)
+    p.builder.rect((x0, ground_y, z0), (x1 - x0, 0, 0), (0, 0, z1 - z0), index, 60.0 * side / 2048, False)
 
 
-def room(seed: int, path: Trajectory, photos: list[np.ndarray], foliage: bool) -> Scene:
+def room(seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, foliage: bool) -> Scene:
     """A 5 m x 4.7 m x 2.6 m room with a desk and objects, seen by the sweep."""
-    p = _Painter(seed, photos)
+    p = _Painter(seed, photos, detail)
     floor, ceiling = 1.25, -1.35  # world y of the floor and the ceiling (camera at y = 0)
     x0, x1, z0, z1 = -2.5, 2.5, -1.5, 3.2
     height = floor - ceiling

@@ -12,7 +12,6 @@ d = ((u - cx) / fx, (v - cy) / fy, 1) and the hit at ray parameter lam has depth
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -45,14 +44,11 @@ class View:
 class _Hits:
     """Ray hits, all (M,): plane index (-1 = none), depth z (m), texture coords s, t (m)."""
 
-
     plane: np.ndarray
     depth: np.ndarray
     s: np.ndarray
     t: np.ndarray
-    nd: np.ndarray  # ray . plane normal, for the footprint
-    ud: np.ndarray  # ray . plane u axis
-    vd: np.ndarray  # ray . plane v axis
+    footprint: np.ndarray  # texels per pixel step on the hit plane (picks the mip level)
 
 
 class Renderer:
@@ -98,8 +94,14 @@ class Renderer:
         for k in ("u", "v", "n"):  # the ray-independent parts of the hit equations
             local[f"k{k}"] = np.einsum("pk,pk->p", corner, local[k])
         local["size"] = self.world["size"]
-        local["tpm"] = self.world["tpm"]
-        return local
+        cam = self.camera
+        # per plane: the x and y components of n, u, v over the focal length, and texels/m
+        local["steps"] = np.stack(
+            [local[k][:, axis] / focal for axis, focal in ((0, cam.fx), (1, cam.fy)) for k in ("n", "u", "v")]
+            + [self.world["tpm"]],
+            axis=1,
+        )
+        return {k: a.astype(np.float32) if k != "size" else a for k, a in local.items()}
 
     def _zbuffer(self, local: dict[str, np.ndarray]) -> _Hits:
         """Nearest hit of every pixel-centre ray, rectangle by rectangle over its bounding box."""
@@ -107,7 +109,7 @@ class Renderer:
         shape = (cam.height, cam.width)
         depth = np.full(shape, np.inf, np.float32)
         plane = np.full(shape, -1, np.int64)
-        buffers = [np.zeros(shape, np.float32) for _ in range(5)]  # s, t, nd, ud, vd
+        buffers = [np.zeros(shape, np.float32) for _ in range(3)]  # s, t, footprint
         xs = ((np.arange(cam.width) - cam.cx) / cam.fx).astype(np.float32)
         ys = ((np.arange(cam.height) - cam.cy) / cam.fy).astype(np.float32)
         for p in range(len(self.scene.planes)):
@@ -117,18 +119,18 @@ class Renderer:
             rows, cols = slice(box[1], box[3]), slice(box[0], box[2])
             x, y = xs[None, cols], ys[rows, None]
             # ray . axis for the rays d = (x, y, 1) of the box, for the normal and both edges
-            nd, ud, vd = (x * np.float32(a[0]) + y * np.float32(a[1]) + np.float32(a[2])
-                          for a in (local["n"][p], local["u"][p], local["v"][p]))  # fmt: skip
+            nd, ud, vd = (x * a[0] + y * a[1] + a[2] for a in (local["n"][p], local["u"][p], local["v"][p]))
             with np.errstate(divide="ignore", invalid="ignore"):
-                lam = np.float32(local["kn"][p]) / nd
-                sp = lam * ud - np.float32(local["ku"][p])
-                tp = lam * vd - np.float32(local["kv"][p])
+                lam = local["kn"][p] / nd
+                sp = lam * ud - local["ku"][p]
+                tp = lam * vd - local["kv"][p]
+                footprint = _footprint(local["steps"][p], lam, nd, ud, vd)
                 width, height = local["size"][p]
                 win = (lam > NEAR_M) & (lam < depth[rows, cols]) & (sp >= 0) & (sp <= width)
                 win &= (tp >= 0) & (tp <= height)
             np.copyto(depth[rows, cols], lam, where=win)
             plane[rows, cols][win] = p
-            for buffer, value in zip(buffers, (sp, tp, nd, ud, vd)):
+            for buffer, value in zip(buffers, (sp, tp, footprint)):
                 np.copyto(buffer[rows, cols], value, where=win)
         return _Hits(plane.ravel(), depth.ravel(), *(b.ravel() for b in buffers))
 
@@ -154,8 +156,7 @@ class Renderer:
         found = np.nonzero(hits.plane >= 0)[0]
         if len(found):
             which = hits.plane[found]
-            footprint = _footprint(local, which, hits, found, self.camera)
-            value[found] = self._sample(which, hits.s[found], hits.t[found], footprint)
+            value[found] = self._sample(which, hits.s[found], hits.t[found], hits.footprint[found])
         return value
 
     def _sky(self, rays: np.ndarray) -> np.ndarray:
@@ -187,41 +188,40 @@ class Renderer:
         return out
 
 
-def _footprint(local, which: np.ndarray, hits: _Hits, found: np.ndarray, camera: Camera) -> np.ndarray:
+def _footprint(steps, lam, nd, ud, vd):
     """Texels covered by one pixel step (the longer of the x and y steps) on the hit plane.
 
     The hit is P = lam d; a step of one pixel along image x moves it by lam (a - (n.a / n.d) d)
-    with a = (1/fx, 0, 0) (and a = (0, 1/fy, 0) along y), n the plane normal.
+    with a = (1/fx, 0, 0) (and a = (0, 1/fy, 0) along y), n the plane normal. ``steps`` holds
+    (n_x, u_x, v_x)/fx, (n_y, u_y, v_y)/fy and texels per metre, as (7,) or (M, 7).
     """
-    nd, ud, vd = hits.nd[found], hits.ud[found], hits.vd[found]
-    steps = []
-    for axis, focal in ((0, camera.fx), (1, camera.fy)):
-        table = np.stack([local["n"][:, axis], local["u"][:, axis], local["v"][:, axis]], 1) / focal
-        n_a, u_a, v_a = table.astype(np.float32)[which].T
+    steps = np.asarray(steps)
+    longest = None
+    for n_a, u_a, v_a in (steps[..., 0:3].T, steps[..., 3:6].T):
         ratio = n_a / nd
         ds = u_a - ratio * ud
         dt = v_a - ratio * vd
-        steps.append(ds * ds + dt * dt)
-    return hits.depth[found] * np.sqrt(np.maximum(steps[0], steps[1])) * local["tpm"][which].astype(np.float32)
+        step = ds * ds + dt * dt
+        longest = step if longest is None else np.maximum(longest, step)
+    return lam * np.sqrt(longest) * steps[..., 6].T
 
 
 def _intersect(local, rays: np.ndarray, candidates: np.ndarray) -> _Hits:
     """Nearest hit of each ray (M, 3) among its own candidate planes (M, K), -1 = none."""
     m = len(rays)
-    best = _Hits(np.full(m, -1, np.int64), *(np.full(m, np.inf if i == 0 else 0.0, np.float32) for i in range(6)))
+    best = _Hits(np.full(m, -1, np.int64), *(np.full(m, np.inf if i == 0 else 0.0, np.float32) for i in range(4)))
     for p in _distinct(candidates).T:
         q = np.maximum(p, 0)
-        nd = np.einsum("mk,mk->m", rays, local["n"][q].astype(np.float32))
-        ud = np.einsum("mk,mk->m", rays, local["u"][q].astype(np.float32))
-        vd = np.einsum("mk,mk->m", rays, local["v"][q].astype(np.float32))
+        nd, ud, vd = (np.einsum("mk,mk->m", rays, local[k][q]) for k in ("n", "u", "v"))
         with np.errstate(divide="ignore", invalid="ignore"):
-            lam = local["kn"][q].astype(np.float32) / nd
-        s = lam * ud - local["ku"][q].astype(np.float32)
-        t = lam * vd - local["kv"][q].astype(np.float32)
+            lam = local["kn"][q] / nd
+            s = lam * ud - local["ku"][q]
+            t = lam * vd - local["kv"][q]
+            footprint = _footprint(local["steps"][q], lam, nd, ud, vd)
         size = local["size"][q]
         win = (p >= 0) & (lam > NEAR_M) & (lam < best.depth) & (s >= 0) & (s <= size[:, 0])
         win &= (t >= 0) & (t <= size[:, 1])
-        for buffer, value in zip(dataclasses.astuple(best), (p, lam, s, t, nd, ud, vd)):
+        for buffer, value in zip((best.plane, best.depth, best.s, best.t, best.footprint), (p, lam, s, t, footprint)):
             buffer[win] = value[win]
     return best
 

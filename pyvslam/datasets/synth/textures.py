@@ -155,21 +155,22 @@ def smooth_paint(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray
     return blocks(rng, shape, count=max(12, int(h * w / 6000)), background=paint)
 
 
-def foliage(rng: np.random.Generator, shape: tuple[int, int], leaf_px: float = 5.0) -> np.ndarray:
-    """Dense leaves: three layers of random blobs about ``leaf_px`` texels across, over dark shade.
+def foliage(rng: np.random.Generator, shape: tuple[int, int], leaf_px: float = 6.0) -> np.ndarray:
+    """Dense leaves: layers of random blobs from clumps (4x ``leaf_px``) down to single leaves.
 
-    Each layer thresholds band-limited noise (white noise blurred to the leaf size), so the
-    blobs have leaf-like random outlines; each layer has its own brightness field, so leaves
-    overlap with strong contrast, as in a hedge or ivy. Vectorized: no per-leaf drawing.
+    Each layer thresholds band-limited noise (white noise blurred to the blob size), so blobs
+    have leaf-like random outlines, and has its own brightness field, so blobs overlap with
+    strong contrast; dark gaps between clumps keep the texture busy when seen from far away
+    (after mip filtering), as real hedges and ivy are. Vectorized: no per-leaf drawing.
     """
     h, w = shape
-    img = (45 + 25 * smooth_noise(rng, shape, leaf_px * 12, octaves=3)).astype(np.float32)
-    for layer in range(3):
-        field = cv2.GaussianBlur(rng.normal(size=shape).astype(np.float32), (0, 0), leaf_px / 3.0)
-        leaves = field > np.quantile(field, 0.55)
-        shade = 140 + 70 * smooth_noise(rng, shape, leaf_px * 1.5, octaves=2) - 20 * layer
-        img = np.where(leaves, shade, img).astype(np.float32)
-    return cv2.GaussianBlur(img, (0, 0), 0.6)  # soften the thresholded outlines (no jaggies)
+    img = (30 + 20 * smooth_noise(rng, shape, leaf_px * 12, octaves=3)).astype(np.float32)
+    for layer, size in enumerate((4.0 * leaf_px, 2.0 * leaf_px, leaf_px, leaf_px)):
+        field = cv2.GaussianBlur(rng.normal(size=shape).astype(np.float32), (0, 0), size / 3.0)
+        blobs = field > np.quantile(field, 0.5 if layer == 0 else 0.6)
+        shade = 135 + 160 * smooth_noise(rng, shape, size * 1.5, octaves=2)  # clipped below
+        img = np.where(blobs, shade, img).astype(np.float32)
+    return cv2.GaussianBlur(np.clip(img, 0, 255), (0, 0), 0.6)  # soften thresholded outlines
 
 
 def checker_tiles(rng: np.random.Generator, shape: tuple[int, int], period_px: int = 8) -> np.ndarray:

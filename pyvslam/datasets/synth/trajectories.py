@@ -48,7 +48,7 @@ def _poses(rotations: list[np.ndarray], centres: np.ndarray, fps: float) -> Traj
 # Street layout shared by the drive path and the drive scenes.
 DRIVE = {
     "fps": 10.0,
-    "speed_mps": 2.5,
+    "speed_mps": 2.0,
     "straight_m": 30.0,  # first leg along +z, from z = 0
     "turn_radius_m": 9.5,  # then a 90 degree left turn (towards -x)
     "camera_height_m": 1.6,
@@ -90,21 +90,22 @@ def _rotation_x(pitch: float) -> np.ndarray:
 def sweep(frames: int) -> Trajectory:
     """A hand-held sweep at 30 Hz across a desk: sideways swings, in-out, bob and a little roll.
 
-    The camera keeps looking at a slowly wandering point on the back wall, so rotation always
-    comes with translation; at t = 0 the sideways speed is at its maximum (about 0.6 m/s).
+    The camera keeps looking at a slowly wandering point beyond the back wall (z = 6 m), so it
+    turns less than it moves and rotation always comes with translation; at t = 0 the sideways
+    speed is at its maximum (about 1 m/s, 3.5 cm per frame).
     """
     fps = 30.0
     t = np.arange(frames) / fps
     centres = np.stack(
         [
-            0.8 * np.sin(2 * np.pi * t / 8.0),
-            -0.08 * np.sin(2 * np.pi * t / 5.0 + 0.5),
-            0.25 * np.sin(2 * np.pi * t / 11.0),
+            1.0 * np.sin(2 * np.pi * t / 6.0),
+            -0.10 * np.sin(2 * np.pi * t / 4.0 + 0.5),
+            0.35 * np.sin(2 * np.pi * t / 9.0),
         ],
         axis=1,
     )
     targets = np.stack(
-        [0.35 * np.sin(2 * np.pi * t / 13.0 + 1.0), 0.35 + 0.1 * np.sin(2 * np.pi * t / 7.0), np.full_like(t, 3.2)],
+        [0.6 * np.sin(2 * np.pi * t / 13.0 + 1.0), 0.7 + 0.2 * np.sin(2 * np.pi * t / 7.0), np.full_like(t, 6.0)],
         axis=1,
     )
     roll = np.deg2rad(3.0) * np.sin(2 * np.pi * t / 6.0)

@@ -50,9 +50,14 @@ def trajectory_for(preset: str, frames: int | None = None) -> Trajectory:
     return get_preset(preset).path(int(frames))
 
 
-def scene_for(preset: str, seed: int = 0, frames: int | None = None) -> Scene:
-    """The scene of ``preset`` built from ``seed`` (big enough for the path of ``frames``)."""
-    return get_preset(preset).scene(seed, trajectory_for(preset, frames), textures.load_photos())
+def scene_for(preset: str, seed: int = 0, frames: int | None = None, width: int = 640) -> Scene:
+    """The scene of ``preset`` built from ``seed``, big enough for the path of ``frames``.
+
+    Texture resolution follows the image ``width`` (full detail from 640 pixels up), so small
+    test renders build fast; the geometry does not depend on it.
+    """
+    detail = min(1.0, width / 640.0)
+    return get_preset(preset).scene(seed, trajectory_for(preset, frames), textures.load_photos(), detail)
 
 
 def render(
@@ -86,7 +91,7 @@ def render(
     _check_destination(out)
     started = time.perf_counter()
     photos = textures.load_photos()
-    scene = spec.scene(seed, path, photos)
+    scene = spec.scene(seed, path, photos, min(1.0, width / 640.0))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
