@@ -79,7 +79,7 @@ def damaged_run(tmp_path_factory):
 
 
 def test_damaged_frames_are_skipped_and_counted(damaged_run):
-    folder, out, result = damaged_run
+    _folder, out, result = damaged_run
     record = json.loads((out / "run.json").read_text())
     assert record["partial"] is False
     assert record["frames_total"] == record["frames_processed"] == N_FRAMES
@@ -94,7 +94,7 @@ def test_damaged_frames_are_skipped_and_counted(damaged_run):
 
 
 def test_damaged_run_trajectory_covers_only_readable_frames(damaged_run):
-    folder, out, result = damaged_run
+    _folder, out, result = damaged_run
     record = json.loads((out / "run.json").read_text())
     traj = pio.read_tum(out / "trajectory.tum")
     assert len(traj) == record["frames_posed"] == result.n_posed
@@ -104,7 +104,7 @@ def test_damaged_run_trajectory_covers_only_readable_frames(damaged_run):
 
 
 def test_duplicated_timestamps_load_and_both_frames_are_processed(damaged_run):
-    folder, out, result = damaged_run
+    folder, _out, result = damaged_run
     seq = open_sequence(str(folder))
     assert seq.timestamps[DUPLICATE] == seq.timestamps[DUPLICATE - 1]
     states = {f["index"]: f["state"] for f in result.frames}

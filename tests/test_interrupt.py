@@ -93,7 +93,7 @@ def test_second_run_on_the_same_folder_is_refused_then_sigterm(tmp_path):
     wait_for(lambda: frames_shown(tmp_path / "a.txt") >= 2, first, "two frames were processed")
     second = subprocess.run(
         [sys.executable, "-m", "pyvslam", "run", "--max-frames", "5", "--out", str(out)],
-        capture_output=True, text=True, cwd=tmp_path, timeout=WAIT_S,
+        capture_output=True, text=True, cwd=tmp_path, timeout=WAIT_S, check=False,
     )
     assert second.returncode == 1
     error_lines = [line for line in second.stderr.splitlines() if line.startswith("error:")]
