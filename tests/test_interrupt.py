@@ -17,6 +17,7 @@ import time
 from collections import namedtuple
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pyvslam import cli
@@ -157,3 +158,32 @@ def test_unusable_output_folder_fails_before_any_frame(tmp_path, monkeypatch, ca
     words = {"full": "KiB free", "unwritable": "not writable", "below_a_file": "cannot create"}
     assert words[problem] in err and str(out) in err
     assert not out.exists() or sorted(os.listdir(out)) == []
+
+
+WRITER = """
+import sys
+import numpy as np
+from pyvslam import io
+from pyvslam.types import Trajectory
+n, path = int(sys.argv[1]), sys.argv[2]
+T = np.tile(np.eye(4), (n, 1, 1))
+for version in range(1, 10**6):
+    T[:, 0, 3] = version
+    io.write_tum(path, Trajectory(np.arange(n, dtype=np.float64), T))
+    print(version, flush=True)
+"""
+
+
+def test_sigkill_mid_write_never_leaves_a_truncated_trajectory(tmp_path):
+    """Killed (SIGKILL, no clean-up) while rewriting a file: the file is an old or a new
+    version, whole; never a truncated one that would read as a shorter trajectory."""
+    n, path, log = 20_000, tmp_path / "trajectory.tum", tmp_path / "versions.txt"
+    with open(log, "wb") as handle:
+        proc = subprocess.Popen([sys.executable, "-c", WRITER, str(n), str(path)], stdout=handle)
+    wait_for(lambda: len(log.read_bytes().split()) >= 2, proc, "two versions were written")
+    proc.send_signal(signal.SIGKILL)
+    assert finish(proc) == -signal.SIGKILL
+    traj = pio.read_tum(path)
+    assert len(traj) == n
+    version = traj.T_world_cam[0, 0, 3]
+    assert version >= 2 and np.all(traj.T_world_cam[:, 0, 3] == version)
