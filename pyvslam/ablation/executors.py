@@ -98,6 +98,11 @@ def _pool_round(payloads: list[Payload], fn: JobFn, jobs: int, broken: list[Payl
     pool.shutdown(wait=True)
 
 
+def _call(fn: JobFn, payload: Payload) -> dict[str, Any]:
+    """A plain function for Ray to wrap (it refuses ``functools.partial`` objects)."""
+    return fn(payload)
+
+
 def run_ray(payloads: list[Payload], fn: JobFn, jobs: int, address: str | None
             ) -> Iterator[tuple[Payload, dict[str, Any]]]:
     """Runs as Ray tasks, one CPU each, on a local instance or the cluster at ``address``.
@@ -120,8 +125,8 @@ def run_ray(payloads: list[Payload], fn: JobFn, jobs: int, address: str | None
         ray.init(address=address, **kwargs)
     refs: dict[Any, Payload] = {}
     try:
-        remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(fn)
-        refs = {remote.remote(p): p for p in payloads}
+        remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(_call)
+        refs = {remote.remote(fn, p): p for p in payloads}
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
             for ref in done:
