@@ -146,3 +146,87 @@ def test_orb_matches_obey_the_ground_truth_epipolar_geometry(preset, i, j):
     assert len(matches) > 500
     assert np.median(error) < 1.0
     assert (error < 1.0).sum() > 400
+
+
+def orb_matches(images):
+    orb = cv2.ORB_create(2000)
+    (k0, d0), (k1, d1) = (orb.detectAndCompute(im, None) for im in images)
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(d0, d1)
+    x0 = np.array([k0[m.queryIdx].pt for m in matches])
+    x1 = np.array([k1[m.trainIdx].pt for m in matches])
+    return np.array([k.pt for k in k0]), x0, x1
+
+
+def ground_truth_F(truth, i, j, camera) -> np.ndarray:
+    T_1_0 = np.linalg.inv(truth.T_world_cam[j]) @ truth.T_world_cam[i]
+    R, t = T_1_0[:3, :3], T_1_0[:3, 3]
+    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
+    K_inv = np.linalg.inv(camera.K)
+    return K_inv.T @ E @ K_inv
+
+
+def at(mask: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    h, w = mask.shape
+    return mask[np.clip(np.round(xy[:, 1]).astype(int), 0, h - 1), np.clip(np.round(xy[:, 0]).astype(int), 0, w - 1)]
+
+
+@pytest.mark.parametrize("preset, i", [("drive_foliage", 100), ("sweep_foliage", 0)])
+def test_dense_regions_attract_orb_and_breed_wrong_matches(preset, i):
+    """Measured at seed 0: 89% / 73% of the keypoints lie in the dense regions; of the matches
+    there, 68% / 87% are off the true epipolar line by > 2 px, against 6% / 5% elsewhere."""
+    camera = synth.camera_for()
+    truth = synth.trajectory_for(preset)
+    sc = scene(preset)
+    renderer = Renderer(sc, camera)
+    views = [renderer.render(truth.T_world_cam[k]) for k in (i, i + 3)]
+    dense = np.array([p.dense for p in sc.planes] + [False])[views[0].plane]
+    keypoints, x0, x1 = orb_matches([as_u8(v.image) for v in views])
+    assert at(dense, keypoints).mean() > 0.6
+    wrong = sampson_px(x0, x1, ground_truth_F(truth, i, i + 3, camera)) > 2.0
+    in_dense = at(dense, x0)
+    assert wrong[in_dense].mean() > 0.5
+    assert wrong[~in_dense].mean() < 0.15
+
+
+@pytest.mark.parametrize("plain", ["drive", "sweep"])
+def test_foliage_twin_keeps_the_plain_layout_and_the_plain_preset_has_no_dense_surface(plain):
+    twin = scene(f"{plain}_foliage")
+    assert not any(p.dense for p in scene(plain).planes)
+    assert any(p.dense for p in twin.planes)
+    key = lambda p: tuple(np.round(np.concatenate([p.corner, p.edge_u, p.edge_v]), 9))  # noqa: E731
+    twin_geometry = {key(p) for p in twin.planes}
+    assert all(key(p) in twin_geometry for p in scene(plain).planes)
+
+
+@pytest.mark.parametrize("preset", ["drive", "sweep"])
+def test_image_motion_is_moderate_and_every_view_is_rich_in_corners(preset):
+    """Ground-truth flow (from the rendered depth) and ORB coverage over the whole path."""
+    camera = synth.camera_for()
+    truth = synth.trajectory_for(preset)
+    renderer = Renderer(scene(preset), camera)
+    orb = cv2.ORB_create(2000)
+    for i in range(0, 300, 60):
+        view = renderer.render(truth.T_world_cam[i])
+        v, u = np.mgrid[0 : camera.height : 8, 0 : camera.width : 8]
+        z = view.depth[::8, ::8]
+        seen = np.isfinite(z)
+        points = np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], -1)[seen]
+        T = np.linalg.inv(truth.T_world_cam[i + 1]) @ truth.T_world_cam[i]
+        moved = camera.project(points @ T[:3, :3].T + T[:3, 3])
+        flow = np.hypot(moved[:, 0] - u[seen], moved[:, 1] - v[seen])
+        assert 1.0 < np.median(flow) < 20.0, f"frame {i}"
+        xy = np.array([k.pt for k in orb.detect(as_u8(view.image), None)])
+        cells = np.unique((xy[:, 1] // (camera.height / 4)) * 4 + xy[:, 0] // (camera.width / 4))
+        assert len(xy) > 1500 and len(cells) >= 11, f"frame {i}: {len(xy)} keypoints in {len(cells)} cells"
+    first_second = truth.subset(np.arange(int(round(1 / (truth.timestamps[1] - truth.timestamps[0])))))
+    assert first_second.path_length() > 0.3  # the odometry initializes from parallax
+
+
+def test_cli_renders_a_sequence_and_reports_an_unknown_preset(tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = ["synth", "--out", str(out), "--preset", "sweep", "--frames", "2", "--width", "48", "--height", "32"]
+    assert main([*argv, "--no-progress"]) == 0
+    assert len(list((out / "rgb").glob("*.png"))) == 2
+    assert (out / "camera.yaml").read_text().startswith("%YAML:1.0")
+    assert main(["synth", "--out", str(tmp_path / "bad"), "--preset", "jungle"]) == 1
+    assert "drive_foliage" in capsys.readouterr().err

@@ -155,22 +155,37 @@ def smooth_paint(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray
     return blocks(rng, shape, count=max(12, int(h * w / 6000)), background=paint)
 
 
-def foliage(rng: np.random.Generator, shape: tuple[int, int], leaf_px: float = 6.0) -> np.ndarray:
-    """Dense leaves: layers of random blobs from clumps (4x ``leaf_px``) down to single leaves.
+def foliage(rng: np.random.Generator, shape: tuple[int, int], leaf_px: float = 6.0, period_px: int = 40) -> np.ndarray:
+    """Dense, self-similar leaves: a random leaf tile repeated every ``period_px`` texels.
 
-    Each layer thresholds band-limited noise (white noise blurred to the blob size), so blobs
-    have leaf-like random outlines, and has its own brightness field, so blobs overlap with
-    strong contrast; dark gaps between clumps keep the texture busy when seen from far away
-    (after mip filtering), as real hedges and ivy are. Vectorized: no per-leaf drawing.
+    The tile layers random blobs from clumps (3x ``leaf_px``) down to single leaves: each
+    layer thresholds band-limited noise (white noise blurred, periodically, to the blob size)
+    and has its own brightness field, so blobs overlap with strong contrast and dark gaps.
+    Repeating the tile makes ORB descriptors recur every period, which is what makes real
+    hedges and ivy match wrongly; a slow brightness drift over the whole surface varies the
+    tile brightness a little without changing the descriptors (ORB compares intensities).
     """
     h, w = shape
-    img = (30 + 20 * smooth_noise(rng, shape, leaf_px * 12, octaves=3)).astype(np.float32)
-    for layer, size in enumerate((4.0 * leaf_px, 2.0 * leaf_px, leaf_px, leaf_px)):
-        field = cv2.GaussianBlur(rng.normal(size=shape).astype(np.float32), (0, 0), size / 3.0)
+    tile_shape = (period_px, period_px)
+    tile = (30 + 20 * _periodic_noise(rng, tile_shape, leaf_px * 2)).astype(np.float32)
+    for layer, size in enumerate((3.0 * leaf_px, 1.5 * leaf_px, leaf_px, leaf_px)):
+        field = _periodic_noise(rng, tile_shape, size / 3.0)
         blobs = field > np.quantile(field, 0.5 if layer == 0 else 0.6)
-        shade = 135 + 160 * smooth_noise(rng, shape, size * 1.5, octaves=2)  # clipped below
-        img = np.where(blobs, shade, img).astype(np.float32)
-    return cv2.GaussianBlur(np.clip(img, 0, 255), (0, 0), 0.6)  # soften thresholded outlines
+        shade = 135 + 160 * _periodic_noise(rng, tile_shape, size / 2.0)
+        tile = np.where(blobs, shade, tile).astype(np.float32)
+    tile = np.clip(tile, 0, 255)
+    tile = cv2.GaussianBlur(np.pad(tile, 4, mode="wrap"), (0, 0), 0.6)[4:-4, 4:-4]  # soft outlines
+    img = np.tile(tile, (h // period_px + 1, w // period_px + 1))[:h, :w]
+    drift = 1.0 + 0.2 * smooth_noise(rng, shape, 20 * period_px, octaves=2)
+    return np.clip(img * drift, 0, 255).astype(np.float32)
+
+
+def _periodic_noise(rng: np.random.Generator, shape: tuple[int, int], sigma_px: float) -> np.ndarray:
+    """White noise blurred with periodic borders and scaled to about [-1, 1]: it tiles seamlessly."""
+    pad = int(3 * sigma_px) + 1
+    noise = np.pad(rng.normal(size=shape).astype(np.float32), pad, mode="wrap")
+    blurred = cv2.GaussianBlur(noise, (0, 0), sigma_px)[pad:-pad, pad:-pad]
+    return blurred / (3 * blurred.std() + 1e-6)
 
 
 def checker_tiles(rng: np.random.Generator, shape: tuple[int, int], period_px: int = 8) -> np.ndarray:
