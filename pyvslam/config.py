@@ -68,7 +68,7 @@ class MappingConfig:
     min_triangulation_angle_deg: float = 1.0
     max_reprojection_px: float = 2.5
     local_keyframes: int = 10  # their points are the local map searched in each frame
-    triangulation_neighbours: int = 2  # new points are made with this many previous keyframes
+    triangulation_neighbours: int = 4  # partners 1, 2, 4, 8 keyframes back make new points
     triangulation_ratio: float = 0.8
     triangulation_hamming: int = 50
     cull_found_ratio: float = 0.25  # a new point found in fewer of the frames that see it dies

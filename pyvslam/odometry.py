@@ -22,6 +22,7 @@ from .filters import KeypointFilter, validate_detection_mask, validate_keep_mask
 from .frontend.features import OrbExtractor
 from .frontend.initializer import TwoViewResult, initialize_two_view
 from .frontend.matching import match_brute_force
+from .frontend.pose import orthonormalize
 from .frontend.tracker import Tracker
 from .mapping.keyframes import cull_recent_points, need_keyframe, reference_tracked
 from .mapping.map import Keyframe, Map, invert
@@ -227,7 +228,7 @@ class VisualOdometry:
         if self._lost:
             self.counts["relocalizations"] += 1
         T_cw = res.T_cam_world
-        self._velocity = T_cw @ invert(self._T_cw_last) if self._lost == 0 else None
+        self._velocity = orthonormalize(T_cw @ invert(self._T_cw_last)) if self._lost == 0 else None
         self._T_cw_last, self._last_ids, self._lost = T_cw, res.point_ids, 0
         self._frames_since_kf += 1
         t0 = time.perf_counter()
@@ -247,8 +248,7 @@ class VisualOdometry:
         cfg = self.config.mapping
         the_map = self.map
         kf = the_map.add_keyframe(frame.index, frame.timestamp, T_wc, kps, uv, point_ids)
-        neighbours = the_map.recent_keyframes(cfg.triangulation_neighbours + 1)[:-1]
-        for other in reversed(neighbours):
+        for other in _triangulation_partners(the_map, cfg.triangulation_neighbours):
             triangulate_pair(the_map, kf, other, self.K, cfg, self.config.features.scale_factor)
         cull_recent_points(the_map, kf.id, cfg)
         if self.config.backend.enabled:
@@ -302,6 +302,13 @@ class VisualOdometry:
         if self.map is None:
             return np.zeros((0, 3))
         return self.map.xyz[self.map.point_ids()].copy()
+
+
+def _triangulation_partners(the_map: Map, n: int) -> list[Keyframe]:
+    """Up to ``n`` earlier keyframes at growing distances back (1, 2, 4, 8, ...): the near ones
+    share most points, the far ones give the parallax that forward motion lacks."""
+    kfs = the_map.recent_keyframes(2 ** (n - 1) + 1)[:-1]
+    return [kfs[-(2**k)] for k in range(n) if 2**k <= len(kfs)]
 
 
 def _ms(t0: float) -> float:

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..config import BackendConfig
 from ..frontend.features import level_sigma
+from ..frontend.pose import orthonormalize
 from ..mapping.map import Map
 
 log = logging.getLogger(__name__)
@@ -74,7 +75,7 @@ def local_bundle_adjustment(the_map: Map, K: np.ndarray, config: BackendConfig,
                         gate_px=config.gate_px)
     for i, kf in enumerate(kfs):
         if not fixed[i]:
-            kf.T_world_cam = res.T_world_cam[i]
+            kf.T_world_cam = orthonormalize(res.T_world_cam[i])
     the_map.xyz[pids[res.point_valid]] = res.points_xyz[res.point_valid]
     _remove_outliers(the_map, kfs, obs_kf_arr, np.concatenate(obs_kp), ~res.obs_inlier)
     return WindowStats(len(kfs), len(pids), len(obs_point), int((~res.obs_inlier).sum()),

@@ -102,8 +102,25 @@ def search_by_projection(
         return np.zeros((0, 2), np.int64)
     pi = np.repeat(np.arange(len(proj_uv)), counts)
     ki = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(counts.sum()))
-    dist = hamming(point_desc[pi], kps_desc[ki])
-    best, second, best_k = _best_two(pi, ki, dist, len(proj_uv))
+    return match_candidates(pi, ki, point_desc, kps_desc, max_hamming, ratio)
+
+
+def match_candidates(ia: np.ndarray, ib: np.ndarray, desc_a: np.ndarray, desc_b: np.ndarray,
+                     max_hamming: int, ratio: float) -> np.ndarray:
+    """Best match of each a among its candidate pairs (ia[k], ib[k]), ratio-tested, one-to-one.
+
+    Args:
+        ia, ib: (C,) int64 candidate pairs (from a radius search or an epipolar band).
+        desc_a, desc_b: (Na, 32), (Nb, 32) uint8 descriptors.
+        max_hamming: largest accepted distance.
+        ratio: best must be below ``ratio`` times the second-best candidate of the same a.
+    Returns:
+        (M, 2) int64 pairs (index into a, index into b), sorted by index into a.
+    """
+    if len(ia) == 0:
+        return np.zeros((0, 2), np.int64)
+    dist = hamming(desc_a[ia], desc_b[ib])
+    best, second, best_k = _best_two(ia, ib, dist, len(desc_a))
     ok = (best <= max_hamming) & (best < ratio * second)
     pts = np.flatnonzero(ok)
     if len(pts) == 0:

@@ -22,6 +22,19 @@ def project(T_cam_world: np.ndarray, xyz: np.ndarray, K: np.ndarray) -> tuple[np
     return uv, z
 
 
+def orthonormalize(T: np.ndarray) -> np.ndarray:
+    """The nearest rigid transform to (4, 4) ``T`` (rotation projected onto SO(3) by SVD).
+
+    Poses are chained frame after frame (velocity times last pose); without this, round-off
+    in a rotation compounds until the "rotation" visibly shrinks the scene.
+    """
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    out = T.copy()
+    out[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
 def _so3_exp(w: np.ndarray) -> np.ndarray:
     R, _ = cv2.Rodrigues(w.reshape(3, 1))
     return R
@@ -89,7 +102,7 @@ def refine_pose(T_cam_world: np.ndarray, X: np.ndarray, uv: np.ndarray, sigma: n
         chi2 = np.sum((p - uv) ** 2, axis=1) * inv_s2
         inlier = (z > 0) & (chi2 < CHI2_2DOF)
         inlier &= np.isfinite(chi2)
-    return T, inlier
+    return orthonormalize(T), inlier
 
 
 def pnp_ransac(X: np.ndarray, uv: np.ndarray, K: np.ndarray, threshold_px: float, seed: int,

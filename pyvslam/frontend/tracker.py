@@ -93,8 +93,9 @@ class Tracker:
             return TrackResult(None, none.point_ids, n_matches, int(inl.sum()), used_pnp)
         # Second pass with the refined pose: a tight radius finds the points the first missed.
         pairs = self._search(T, xyz, pdesc, uv, desc, tree, cfg.refine_radius_px)
-        if len(pairs) >= cfg.min_inliers:
-            T, inl = refine_pose(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]], self.K)
+        if len(pairs) < cfg.min_inliers:
+            return TrackResult(None, none.point_ids, n_matches, len(pairs), used_pnp)
+        T, inl = refine_pose(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]], self.K)
         n_inl = int(inl.sum())
         self._count_visible(the_map, local_ids, T, pairs[inl, 0])
         if n_inl < cfg.min_inliers:

@@ -15,7 +15,7 @@ import numpy as np
 from ..config import MappingConfig
 from ..frontend.features import level_sigma
 from ..frontend.initializer import triangulate
-from ..frontend.matching import match_brute_force
+from ..frontend.matching import match_candidates
 from .map import Keyframe, Map
 
 log = logging.getLogger(__name__)
@@ -46,15 +46,19 @@ def triangulate_pair(the_map: Map, kf_a: Keyframe, kf_b: Keyframe, K: np.ndarray
         return 0
     uv_a, uv_b = kf_a.uv[free_a], kf_b.uv[free_b]
     oct_a, oct_b = kf_a.keypoints.octaves[free_a], kf_b.keypoints.octaves[free_b]
-    F = fundamental_between(T_a, T_b, K)
-    lines = np.c_[uv_b, np.ones(len(uv_b))] @ F.T  # (Nb, 3): line in image a
-    num = np.c_[uv_a, np.ones(len(uv_a))] @ lines.T  # (Na, Nb)
-    dist2 = num**2 / (lines[:, 0] ** 2 + lines[:, 1] ** 2 + 1e-12)[None, :]
-    sig2 = level_sigma(oct_a, scale_factor)[:, None] ** 2
-    mask = (dist2 < CHI2_1DOF * sig2).astype(np.uint8)
-    pairs = match_brute_force(kf_a.keypoints.descriptors[free_a], kf_b.keypoints.descriptors[free_b],
-                              ratio=config.triangulation_ratio, max_hamming=config.triangulation_hamming,
-                              mask=mask)
+    F = fundamental_between(T_a, T_b, K).astype(np.float32)
+    lines = np.c_[uv_b, np.ones(len(uv_b))].astype(np.float32) @ F.T  # (Nb, 3): lines in image a
+    num = np.c_[uv_a, np.ones(len(uv_a))].astype(np.float32) @ lines.T  # (Na, Nb)
+    den = lines[:, 0] ** 2 + lines[:, 1] ** 2
+    sig2 = (CHI2_1DOF * level_sigma(oct_a, scale_factor) ** 2).astype(np.float32)
+    # Candidates: b's epipolar line passes within the 1-dof chi-square bound of a.
+    near = num * num < sig2[:, None] * den[None, :]
+    # Neighbouring keyframes see a point at nearly the same scale: one level apart at most.
+    near &= np.abs(oct_a[:, None] - oct_b[None, :]) <= 1
+    ia, ib = np.nonzero(near)
+    pairs = match_candidates(ia.astype(np.int64), ib.astype(np.int64),
+                             kf_a.keypoints.descriptors[free_a], kf_b.keypoints.descriptors[free_b],
+                             config.triangulation_hamming, config.triangulation_ratio)
     if len(pairs) == 0:
         return 0
     ia, ib = pairs[:, 0], pairs[:, 1]
