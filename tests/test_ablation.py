@@ -168,3 +168,15 @@ def test_report_matches_the_run_files(tmp_path: Path) -> None:
             assert f"]({stem}_{kind}.png)" in report
             assert (tmp_path / f"{stem}_{kind}.png").stat().st_size > 5000
     assert report.count("| RMSE median |") == 2
+
+
+def test_report_only_runs_nothing_and_needs_an_ablation(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="holds no ablation"):
+        ablate(_plan(), tmp_path, run_nothing=True, run_fn=fake_run)
+    plan = _plan("none,ggcm", runs=2)
+    ablate(Plan(sequences=plan.sequences, filters=plan.filters, runs=1), tmp_path,
+           executor="serial", run_fn=fake_run, report=False)
+    (tmp_path / ".lock").write_text("1")  # as if another ablation held the folder
+    result = ablate(plan, tmp_path, run_nothing=True, run_fn=fake_run)
+    assert result.ran == 0 and len(_calls(tmp_path)) == 4
+    assert result.report.read_text().count("not run yet") == 4

@@ -120,7 +120,7 @@ def load_outcome(root: Path, job: Job) -> dict[str, Any] | None:
         return None
 
 
-def _check_plan(root: Path, plan: Plan) -> None:
+def _check_plan(root: Path, plan: Plan, write: bool = True) -> None:
     """Refuse to resume with settings that change the numbers; record the plan otherwise."""
     path = root / PLAN_FILE
     if path.exists():
@@ -136,7 +136,8 @@ def _check_plan(root: Path, plan: Plan) -> None:
                 f"({', '.join(f'{k}={old.get(k)!r}' for k in changed)}); resume with the same "
                 "settings or choose another --out"
             )
-    io.write_json(path, plan.as_dict())
+    if write:
+        io.write_json(path, plan.as_dict())
 
 
 @dataclass
@@ -200,9 +201,13 @@ def ablate(
     from ..results import claim
 
     root = Path(out)
-    folder = claim(root)  # one ablation per folder at a time
+    if run_nothing and not (root / PLAN_FILE).exists():
+        raise ConfigError(f"{root} holds no ablation ({PLAN_FILE} not found); nothing to report")
+    # One ablation runs in a folder at a time; a report-only call only reads the runs (and
+    # writes its files atomically), so it may look at an ablation still going.
+    folder = None if run_nothing else claim(root)
     try:
-        _check_plan(root, plan)
+        _check_plan(root, plan, write=not run_nothing)
         all_jobs = plan.jobs()
         outcomes = [load_outcome(root, job) for job in all_jobs]
         todo = [i for i, o in enumerate(outcomes) if not run_nothing and (
@@ -218,7 +223,8 @@ def ablate(
             path = write_report(root, plan, outcomes)
         return AblationResult(out_dir=root, outcomes=outcomes, ran=len(todo), report=path)
     finally:
-        folder.release()
+        if folder is not None:
+            folder.release()
 
 
 def _run_pending(root: Path, plan: Plan, all_jobs: list[Job],
