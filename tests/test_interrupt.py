@@ -187,3 +187,23 @@ def test_sigkill_mid_write_never_leaves_a_truncated_trajectory(tmp_path):
     assert len(traj) == n
     version = traj.T_world_cam[0, 0, 3]
     assert version >= 2 and np.all(traj.T_world_cam[:, 0, 3] == version)
+
+
+def test_disk_full_during_the_run_is_one_line_and_leaves_no_truncated_file(
+    tmp_path, monkeypatch, capsys
+):
+    """The disk fills after the start-up checks: every write fails with ENOSPC."""
+    import errno
+
+    import pyvslam.io
+
+    def full(fd: int) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(pyvslam.io.os, "fsync", full)
+    code = cli.main(["run", "--no-progress", "--max-frames", "2", "--out", str(out), *FAST])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1
+    assert err[-1].startswith("error: cannot write") and "No space left on device" in err[-1]
+    assert sorted(os.listdir(out)) == [], "no file (not even a temporary one) may remain"
