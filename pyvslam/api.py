@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from . import config as cfg
-from .errors import DatasetError
+from .errors import DatasetError, PyVslamError
 from .filters import KeypointFilter, make_filter
 from .types import Trajectory, TrackState
 
@@ -207,6 +207,8 @@ def run(
         # Interrupted or failed: keep what was computed, marked partial, then re-raise.
         try:
             state.finish(partial=True)
+        except PyVslamError as exc:  # a known cause (a full disk): one line, no traceback
+            log.error("could not write the partial results: %s", exc)
         except Exception:  # the original error matters more than a failure to save
             log.exception("could not write the partial results")
         raise
