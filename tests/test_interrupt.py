@@ -206,4 +206,5 @@ def test_disk_full_during_the_run_is_one_line_and_leaves_no_truncated_file(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1
     assert err[-1].startswith("error: cannot write") and "No space left on device" in err[-1]
+    assert not any("Traceback" in line for line in err), "a known error needs no traceback"
     assert sorted(os.listdir(out)) == [], "no file (not even a temporary one) may remain"
