@@ -1,7 +1,8 @@
 """Rendering speed of the synthetic sequences (scene build + ray casting + PNG writing).
 
 Usage: python benchmarks/bench_synth.py [--frames 300] [--presets drive sweep ...]
-Prints one line per preset: total seconds, frames per second, and the scene-build share.
+Prints one line per preset: wall and CPU seconds (CPU counts every thread), frames per second,
+and the time a scene build alone takes (it is part of the total).
 """
 
 from __future__ import annotations
@@ -26,12 +27,15 @@ def main() -> None:
             t0 = time.perf_counter()
             synth.scene_for(preset, seed=0, frames=args.frames)
             build = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            synth.render(Path(tmp) / preset, preset, frames=args.frames, width=args.width, height=args.height)
-            total = time.perf_counter() - t0
+            t0, c0 = time.perf_counter(), time.process_time()
+            synth.render(
+                Path(tmp) / preset, preset, frames=args.frames, width=args.width, height=args.height
+            )
+            total, cpu = time.perf_counter() - t0, time.process_time() - c0
             print(
-                f"{preset:14s} {args.frames} frames {args.width}x{args.height}: {total:6.1f} s "
-                f"({args.frames / total:5.1f} frames/s; scene build {build:.1f} s of it)"
+                f"{preset:14s} {args.frames} frames {args.width}x{args.height}: {total:6.1f} s wall, "
+                f"{cpu:6.1f} s CPU ({args.frames / total:5.1f} frames/s; scene build {build:.1f} s)",
+                flush=True,
             )
 
 

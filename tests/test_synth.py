@@ -71,11 +71,17 @@ def test_ground_truth_round_trips_through_the_tum_loader(tmp_path, preset):
     assert len(sequence) == 20
     np.testing.assert_allclose(sequence.timestamps, truth.timestamps, atol=1e-6, rtol=0)
     assert sequence.ground_truth is not None and len(sequence.ground_truth) == 20
-    np.testing.assert_allclose(sequence.ground_truth.timestamps, truth.timestamps, atol=1e-6, rtol=0)
-    np.testing.assert_allclose(sequence.ground_truth.T_world_cam, truth.T_world_cam, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(
+        sequence.ground_truth.timestamps, truth.timestamps, atol=1e-6, rtol=0
+    )
+    np.testing.assert_allclose(
+        sequence.ground_truth.T_world_cam, truth.T_world_cam, atol=1e-6, rtol=0
+    )
     assert sequence.camera == synth.camera_for(160, 120)
     assert sequence.frame(19).image.shape == (120, 160)
-    dense_share = np.mean([cv2.imread(str(p), 0).mean() / 255 for p in sorted((out / "mask").glob("*.png"))])
+    dense_share = np.mean(
+        [cv2.imread(str(p), 0).mean() / 255 for p in sorted((out / "mask").glob("*.png"))]
+    )
     if preset.endswith("_foliage"):
         assert dense_share > 0.15
     else:
@@ -83,7 +89,7 @@ def test_ground_truth_round_trips_through_the_tum_loader(tmp_path, preset):
 
 
 def test_same_seed_gives_byte_identical_files_and_another_seed_does_not(tmp_path):
-    args = dict(preset="sweep_foliage", frames=3, width=96, height=72)
+    args = {"preset": "sweep_foliage", "frames": 3, "width": 96, "height": 72}
     a = folder_digest(synth.render(tmp_path / "a", seed=3, **args))
     b = folder_digest(synth.render(tmp_path / "b", seed=3, **args))
     c = folder_digest(synth.render(tmp_path / "c", seed=4, **args))
@@ -105,9 +111,13 @@ def test_a_rendered_plane_matches_its_texture_warped_by_the_exact_homography():
     view = Renderer(builder.build(), camera).render(T)
     # texel (x, y) -> world corner + (x + 0.5, y + 0.5) / tpm along u, v -> camera -> pixel
     R, t = T[:3, :3].T, -T[:3, :3].T @ T[:3, 3]
-    to_world = np.array([[1 / tpm, 0, -2.0 + 0.5 / tpm], [0, 1 / tpm, -1.5 + 0.5 / tpm], [0, 0, 3.0]])
+    to_world = np.array(
+        [[1 / tpm, 0, -2.0 + 0.5 / tpm], [0, 1 / tpm, -1.5 + 0.5 / tpm], [0, 0, 3.0]]
+    )
     H = camera.K @ (R @ to_world + np.outer(t, [0, 0, 1]))
-    expected = cv2.warpPerspective(texture, H, (camera.width, camera.height), flags=cv2.INTER_LINEAR)
+    expected = cv2.warpPerspective(
+        texture, H, (camera.width, camera.height), flags=cv2.INTER_LINEAR
+    )
     inner = cv2.erode((view.plane == 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     assert inner.mean() > 0.5
     error = np.abs(view.image - expected)[inner]
@@ -167,13 +177,16 @@ def ground_truth_F(truth, i, j, camera) -> np.ndarray:
 
 def at(mask: np.ndarray, xy: np.ndarray) -> np.ndarray:
     h, w = mask.shape
-    return mask[np.clip(np.round(xy[:, 1]).astype(int), 0, h - 1), np.clip(np.round(xy[:, 0]).astype(int), 0, w - 1)]
+    return mask[
+        np.clip(np.round(xy[:, 1]).astype(int), 0, h - 1),
+        np.clip(np.round(xy[:, 0]).astype(int), 0, w - 1),
+    ]
 
 
 @pytest.mark.parametrize("preset, i", [("drive_foliage", 100), ("sweep_foliage", 0)])
 def test_dense_regions_attract_orb_and_breed_wrong_matches(preset, i):
     """Measured at seed 0: 89% / 73% of the keypoints lie in the dense regions; of the matches
-    there, 68% / 87% are off the true epipolar line by > 2 px, against 6% / 5% elsewhere."""
+    there, 68% / 89% are off the true epipolar line by > 2 px, against 6% / 5% elsewhere."""
     camera = synth.camera_for()
     truth = synth.trajectory_for(preset)
     sc = scene(preset)
@@ -193,7 +206,7 @@ def test_foliage_twin_keeps_the_plain_layout_and_the_plain_preset_has_no_dense_s
     twin = scene(f"{plain}_foliage")
     assert not any(p.dense for p in scene(plain).planes)
     assert any(p.dense for p in twin.planes)
-    key = lambda p: tuple(np.round(np.concatenate([p.corner, p.edge_u, p.edge_v]), 9))  # noqa: E731
+    key = lambda p: tuple(np.round(np.concatenate([p.corner, p.edge_u, p.edge_v]), 9))
     twin_geometry = {key(p) for p in twin.planes}
     assert all(key(p) in twin_geometry for p in scene(plain).planes)
 
@@ -210,21 +223,37 @@ def test_image_motion_is_moderate_and_every_view_is_rich_in_corners(preset):
         v, u = np.mgrid[0 : camera.height : 8, 0 : camera.width : 8]
         z = view.depth[::8, ::8]
         seen = np.isfinite(z)
-        points = np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], -1)[seen]
+        points = np.stack(
+            [(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], -1
+        )[seen]
         T = np.linalg.inv(truth.T_world_cam[i + 1]) @ truth.T_world_cam[i]
         moved = camera.project(points @ T[:3, :3].T + T[:3, 3])
         flow = np.hypot(moved[:, 0] - u[seen], moved[:, 1] - v[seen])
         assert 1.0 < np.median(flow) < 20.0, f"frame {i}"
         xy = np.array([k.pt for k in orb.detect(as_u8(view.image), None)])
         cells = np.unique((xy[:, 1] // (camera.height / 4)) * 4 + xy[:, 0] // (camera.width / 4))
-        assert len(xy) > 1500 and len(cells) >= 11, f"frame {i}: {len(xy)} keypoints in {len(cells)} cells"
-    first_second = truth.subset(np.arange(int(round(1 / (truth.timestamps[1] - truth.timestamps[0])))))
+        assert len(xy) > 1500 and len(cells) >= 11, (
+            f"frame {i}: {len(xy)} keypoints in {len(cells)} cells"
+        )
+    first_second = truth.subset(np.arange(round(1 / (truth.timestamps[1] - truth.timestamps[0]))))
     assert first_second.path_length() > 0.3  # the odometry initializes from parallax
 
 
 def test_cli_renders_a_sequence_and_reports_an_unknown_preset(tmp_path, capsys):
     out = tmp_path / "cli"
-    argv = ["synth", "--out", str(out), "--preset", "sweep", "--frames", "2", "--width", "48", "--height", "32"]
+    argv = [
+        "synth",
+        "--out",
+        str(out),
+        "--preset",
+        "sweep",
+        "--frames",
+        "2",
+        "--width",
+        "48",
+        "--height",
+        "32",
+    ]
     assert main([*argv, "--no-progress"]) == 0
     assert len(list((out / "rgb").glob("*.png"))) == 2
     assert (out / "camera.yaml").read_text().startswith("%YAML:1.0")

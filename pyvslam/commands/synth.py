@@ -14,12 +14,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="render a synthetic TUM-layout sequence with exact ground truth",
         description=f"Render a deterministic synthetic sequence. Presets: {presets}.",
     )
-    parser.add_argument("--out", required=True, help="output folder (new, empty, or an earlier synth output)")
-    parser.add_argument("--preset", default="drive", help=f"one of {', '.join(synth.PRESETS)} (default drive)")
-    parser.add_argument("--frames", type=int, default=None, help=f"frames (default {synth.DEFAULT_FRAMES})")
+    parser.add_argument(
+        "--out", required=True, help="output folder (new, empty, or an earlier synth output)"
+    )
+    parser.add_argument(
+        "--preset", default="drive", help=f"one of {', '.join(synth.PRESETS)} (default drive)"
+    )
+    parser.add_argument(
+        "--frames", type=int, default=None, help=f"frames (default {synth.DEFAULT_FRAMES})"
+    )
     parser.add_argument("--seed", type=int, default=0, help="texture/noise seed (default 0)")
-    parser.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
-    parser.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
+    parser.add_argument(
+        "--width", type=int, default=640, help="image width in pixels (default 640)"
+    )
+    parser.add_argument(
+        "--height", type=int, default=480, help="image height in pixels (default 480)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run)
 

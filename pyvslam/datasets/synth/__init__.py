@@ -14,4 +14,12 @@ The same arguments give byte-identical files. Presets: see :data:`PRESETS`.
 from .presets import DEFAULT_FRAMES, PRESETS, get_preset
 from .writer import camera_for, render, scene_for, trajectory_for
 
-__all__ = ["DEFAULT_FRAMES", "PRESETS", "camera_for", "get_preset", "render", "scene_for", "trajectory_for"]
+__all__ = [
+    "DEFAULT_FRAMES",
+    "PRESETS",
+    "camera_for",
+    "get_preset",
+    "render",
+    "scene_for",
+    "trajectory_for",
+]

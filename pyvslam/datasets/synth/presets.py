@@ -38,12 +38,24 @@ class Preset:
 def get_preset(name: str) -> Preset:
     """The preset called ``name``, or ConfigError listing the allowed names."""
     builders = {
-        "drive": Preset("drive", trajectories.DRIVE["fps"], trajectories.drive, lambda s, t, p, d: street(s, t, p, d, False)),
-        "drive_foliage": Preset(
-            "drive_foliage", trajectories.DRIVE["fps"], trajectories.drive, lambda s, t, p, d: street(s, t, p, d, True)
+        "drive": Preset(
+            "drive",
+            trajectories.DRIVE["fps"],
+            trajectories.drive,
+            lambda s, t, p, d: street(s, t, p, d, False),
         ),
-        "sweep": Preset("sweep", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, False)),
-        "sweep_foliage": Preset("sweep_foliage", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, True)),
+        "drive_foliage": Preset(
+            "drive_foliage",
+            trajectories.DRIVE["fps"],
+            trajectories.drive,
+            lambda s, t, p, d: street(s, t, p, d, True),
+        ),
+        "sweep": Preset(
+            "sweep", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, False)
+        ),
+        "sweep_foliage": Preset(
+            "sweep_foliage", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, True)
+        ),
     }
     if name not in builders:
         raise ConfigError(f"unknown synth preset {name!r}; allowed: {', '.join(PRESETS)}")
@@ -77,7 +89,9 @@ class _Painter:
         index = self.builder.texture(image)
         self.builder.rect(corner, edge_u, edge_v, index, tpm, dense)
 
-    def make(self, kind: str, rng: np.random.Generator, shape: tuple[int, int]) -> tuple[np.ndarray, bool]:
+    def make(
+        self, kind: str, rng: np.random.Generator, shape: tuple[int, int]
+    ) -> tuple[np.ndarray, bool]:
         """A texture image of ``kind`` and whether it is dense/repetitive."""
         makers = {
             "collage": (lambda: tx.collage(self.photos, rng, shape), False),
@@ -106,14 +120,18 @@ class _Painter:
         self.rect(key + 4, kind, top, ex, ez, tpm)
 
 
-def _wall_along(p: _Painter, key: int, start, end, ground_y: float, height: float, kind: str, tpm: float) -> None:
+def _wall_along(
+    p: _Painter, key: int, start, end, ground_y: float, height: float, kind: str, tpm: float
+) -> None:
     """A vertical wall standing on ``ground_y`` from ``start`` to ``end`` ((x, z) points)."""
     a = np.array([start[0], ground_y - height, start[1]])
     u = np.array([end[0] - start[0], 0.0, end[1] - start[1]])
     p.rect(key, kind, a, u, np.array([0.0, height, 0.0]), tpm)
 
 
-def _facade_line(p: _Painter, key: int, start, direction, length: float, away, foliage: bool) -> None:
+def _facade_line(
+    p: _Painter, key: int, start, direction, length: float, away, foliage: bool
+) -> None:
     """Building fronts along a street side, in segments of random length, height and setback.
 
     Args:
@@ -141,24 +159,46 @@ def _facade_line(p: _Painter, key: int, start, direction, length: float, away, f
             _wall_along(p, key + 10 * i + 2, c, a, ground, height, "blocks", 50.0)
         if foliage and hedge < 0.8:
             hedge_a = start + direction * (done + 0.5) - away * 0.6
-            _wall_along(p, key + 10 * i + 3, hedge_a, hedge_a + direction * (seg - 1.0), ground, 2.0, "foliage", 50.0)
+            _wall_along(
+                p,
+                key + 10 * i + 3,
+                hedge_a,
+                hedge_a + direction * (seg - 1.0),
+                ground,
+                2.0,
+                "foliage",
+                50.0,
+            )
         done, last_setback, i = done + seg, setback, i + 1
 
 
-def street(seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, foliage: bool) -> Scene:
+def street(
+    seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, foliage: bool
+) -> Scene:
     """The drive's street: road, facades on both sides of both legs, an end wall, parked boxes."""
     d = trajectories.DRIVE
     p = _Painter(seed, photos, detail)
     half = 7.0  # metres from the road centre to the building line
     cross_z = d["straight_m"] + d["turn_radius_m"]  # z of the second leg's centre line
-    leg2 = max(0.0, path.positions[:, 0].min() * -1.0) + 40.0  # how far the second leg reaches (x < 0)
+    leg2 = (
+        max(0.0, path.positions[:, 0].min() * -1.0) + 40.0
+    )  # how far the second leg reaches (x < 0)
     ground = d["camera_height_m"]
     _ground(p, ground, x_range=(-leg2 - 20.0, 25.0), z_range=(-20.0, cross_z + 25.0))
     _facade_line(p, 1000, (half, -5.0), (0, 1), cross_z + half + 5.0, (1, 0), foliage)
     _facade_line(p, 2000, (-half, -5.0), (0, 1), cross_z - half + 5.0, (-1, 0), foliage)
     _facade_line(p, 3000, (half, cross_z + half), (-1, 0), half + leg2, (0, 1), foliage)
     _facade_line(p, 4000, (-half, cross_z - half), (-1, 0), leg2 - half, (0, -1), foliage)
-    _wall_along(p, 5000, (-leg2, cross_z - half - 2), (-leg2, cross_z + half + 2), ground, 12.0, "collage", 30.0)
+    _wall_along(
+        p,
+        5000,
+        (-leg2, cross_z - half - 2),
+        (-leg2, cross_z + half + 2),
+        ground,
+        12.0,
+        "collage",
+        30.0,
+    )
     _wall_along(p, 5001, (-half - 2, -30.0), (half + 2, -30.0), ground, 12.0, "collage", 20.0)
     rng = p.rng(6000)
     for i in range(14):  # parked boxes by the kerb, at random places along both legs
@@ -174,15 +214,21 @@ def street(seed: int, path: Trajectory, photos: list[np.ndarray], detail: float,
 def _ground(p: _Painter, ground_y: float, x_range, z_range) -> None:
     """The road: one large repeating asphalt texture (its period, 34 m, exceeds any view of it)."""
     rng = p.rng(7)
-    side = 2 ** int(np.clip(np.round(np.log2(2048 * p.detail)), 6, 11))  # a power of 2 tiles cleanly
+    side = 2 ** int(
+        np.clip(np.round(np.log2(2048 * p.detail)), 6, 11)
+    )  # a power of 2 tiles cleanly
     image = tx.asphalt(rng, (side, side))
     index = p.builder.texture(image, wrap=True)
     x0, x1 = x_range
     z0, z1 = z_range
-    p.builder.rect((x0, ground_y, z0), (x1 - x0, 0, 0), (0, 0, z1 - z0), index, 60.0 * side / 2048, False)
+    p.builder.rect(
+        (x0, ground_y, z0), (x1 - x0, 0, 0), (0, 0, z1 - z0), index, 60.0 * side / 2048, False
+    )
 
 
-def room(seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, foliage: bool) -> Scene:
+def room(
+    seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, foliage: bool
+) -> Scene:
     """A 5 m x 4.7 m x 2.6 m room with a desk and objects, seen by the sweep."""
     p = _Painter(seed, photos, detail)
     floor, ceiling = 1.25, -1.35  # world y of the floor and the ceiling (camera at y = 0)
@@ -192,10 +238,24 @@ def room(seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, f
     # back wall: left half posters, right half (carpet in the foliage twin)
     p.rect(1, "collage", (x0, ceiling, z1), (2.3, 0, 0), (0, height, 0), 160.0)
     p.rect(2, back, (x0 + 2.3, ceiling, z1), (x1 - x0 - 2.3, 0, 0), (0, height, 0), 160.0)
-    p.rect(3, "tiles" if foliage else "paint", (x0, ceiling, z0), (0, 0, z1 - z0), (0, height, 0), 120.0)
+    p.rect(
+        3,
+        "tiles" if foliage else "paint",
+        (x0, ceiling, z0),
+        (0, 0, z1 - z0),
+        (0, height, 0),
+        120.0,
+    )
     p.rect(4, "paint", (x1, ceiling, z1), (0, 0, z0 - z1), (0, height, 0), 120.0)
     p.rect(5, "paint", (x0, ceiling, z0), (x1 - x0, 0, 0), (0, height, 0), 60.0)
-    p.rect(6, "tiles" if foliage else "blocks", (x0, floor, z0), (x1 - x0, 0, 0), (0, 0, z1 - z0), 120.0)
+    p.rect(
+        6,
+        "tiles" if foliage else "blocks",
+        (x0, floor, z0),
+        (x1 - x0, 0, 0),
+        (0, 0, z1 - z0),
+        120.0,
+    )
     p.rect(7, "paint", (x0, ceiling, z0), (x1 - x0, 0, 0), (0, 0, z1 - z0), 60.0)
     desk_y, desk_z0, desk_z1 = 0.5, 1.9, 2.9
     p.rect(10, "blocks", (-1.2, desk_y, desk_z0), (2.4, 0, 0), (0, 0, desk_z1 - desk_z0), 300.0)
@@ -206,5 +266,7 @@ def room(seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, f
     p.box(50, "blocks", (-1.9, floor, 2.6), (0.5, 1.1, 0.45), 200.0)  # a cabinet
     if foliage:
         p.box(60, "foliage", (1.0, desk_y, 2.65), (0.35, 0.45, 0.35), 400.0)  # a plant
-        p.rect(61, "foliage", (-2.45, floor - 1.4, 0.8), (0, 0, 1.2), (0, 1.4, 0), 250.0)  # a tall plant
+        p.rect(
+            61, "foliage", (-2.45, floor - 1.4, 0.8), (0, 0, 1.2), (0, 1.4, 0), 250.0
+        )  # a tall plant
     return p.builder.build()

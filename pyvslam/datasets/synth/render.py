@@ -76,7 +76,9 @@ class Renderer:
             candidates = np.tile(_neighbour_planes(plane, rows, cols), (len(SUBSAMPLES), 1))
             values = self._shade(local, _intersect(local, rays, candidates), rays)
             image[rows * w + cols] = values.reshape(len(SUBSAMPLES), -1).mean(axis=0)
-        return View(image.reshape(h, w), plane.astype(np.int32), hits.depth.reshape(h, w).astype(np.float32))
+        return View(
+            image.reshape(h, w), plane.astype(np.int32), hits.depth.reshape(h, w).astype(np.float32)
+        )
 
     def _ray_dirs(self, pixels: np.ndarray) -> np.ndarray:
         """(M, 2) pixel coordinates -> (M, 3) float32 camera-frame rays with z = 1."""
@@ -97,7 +99,11 @@ class Renderer:
         cam = self.camera
         # per plane: the x and y components of n, u, v over the focal length, and texels/m
         local["steps"] = np.stack(
-            [local[k][:, axis] / focal for axis, focal in ((0, cam.fx), (1, cam.fy)) for k in ("n", "u", "v")]
+            [
+                local[k][:, axis] / focal
+                for axis, focal in ((0, cam.fx), (1, cam.fy))
+                for k in ("n", "u", "v")
+            ]
             + [self.world["tpm"]],
             axis=1,
         )
@@ -113,13 +119,17 @@ class Renderer:
         xs = ((np.arange(cam.width) - cam.cx) / cam.fx).astype(np.float32)
         ys = ((np.arange(cam.height) - cam.cy) / cam.fy).astype(np.float32)
         for p in range(len(self.scene.planes)):
-            box = self._bounding_box(local["corner"][p], local["u"][p], local["v"][p], local["size"][p])
+            box = self._bounding_box(
+                local["corner"][p], local["u"][p], local["v"][p], local["size"][p]
+            )
             if box is None:
                 continue
             rows, cols = slice(box[1], box[3]), slice(box[0], box[2])
             x, y = xs[None, cols], ys[rows, None]
             # ray . axis for the rays d = (x, y, 1) of the box, for the normal and both edges
-            nd, ud, vd = (x * a[0] + y * a[1] + a[2] for a in (local["n"][p], local["u"][p], local["v"][p]))
+            nd, ud, vd = (
+                x * a[0] + y * a[1] + a[2] for a in (local["n"][p], local["u"][p], local["v"][p])
+            )
             with np.errstate(divide="ignore", invalid="ignore"):
                 lam = local["kn"][p] / nd
                 sp = lam * ud - local["ku"][p]
@@ -136,8 +146,8 @@ class Renderer:
 
     def _bounding_box(self, corner, axis_u, axis_v, size) -> tuple[int, int, int, int] | None:
         """Pixel box (x0, y0, x1, y1), ends exclusive, holding the rectangle's image; None if unseen."""
-        quad = np.array([corner, corner + axis_u * size[0], corner + axis_u * size[0] + axis_v * size[1],
-                         corner + axis_v * size[1]])  # fmt: skip
+        edge_u, edge_v = axis_u * size[0], axis_v * size[1]
+        quad = np.array([corner, corner + edge_u, corner + edge_u + edge_v, corner + edge_v])
         poly = _clip_near(quad)
         if len(poly) < 3:
             return None
@@ -145,7 +155,10 @@ class Renderer:
         u = cam.fx * poly[:, 0] / poly[:, 2] + cam.cx
         v = cam.fy * poly[:, 1] / poly[:, 2] + cam.cy
         x0, y0 = max(int(np.floor(u.min())) - 1, 0), max(int(np.floor(v.min())) - 1, 0)
-        x1, y1 = min(int(np.ceil(u.max())) + 2, cam.width), min(int(np.ceil(v.max())) + 2, cam.height)
+        x1, y1 = (
+            min(int(np.ceil(u.max())) + 2, cam.width),
+            min(int(np.ceil(v.max())) + 2, cam.height),
+        )
         if x0 >= x1 or y0 >= y1:
             return None
         return x0, y0, x1, y1
@@ -165,7 +178,9 @@ class Renderer:
         horizon, zenith = self.scene.sky_grey
         return (horizon + (zenith - horizon) * up).astype(np.float32)
 
-    def _sample(self, which: np.ndarray, s: np.ndarray, t: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    def _sample(
+        self, which: np.ndarray, s: np.ndarray, t: np.ndarray, footprint: np.ndarray
+    ) -> np.ndarray:
         """Trilinear texture lookup of hits on rectangles ``which`` at (s, t) metres."""
         out = np.empty(len(which), np.float32)
         level = np.log2(np.maximum(footprint, 1.0))
@@ -209,7 +224,10 @@ def _footprint(steps, lam, nd, ud, vd):
 def _intersect(local, rays: np.ndarray, candidates: np.ndarray) -> _Hits:
     """Nearest hit of each ray (M, 3) among its own candidate planes (M, K), -1 = none."""
     m = len(rays)
-    best = _Hits(np.full(m, -1, np.int64), *(np.full(m, np.inf if i == 0 else 0.0, np.float32) for i in range(4)))
+    best = _Hits(
+        np.full(m, -1, np.int64),
+        *(np.full(m, np.inf if i == 0 else 0.0, np.float32) for i in range(4)),
+    )
     for p in _distinct(candidates).T:
         q = np.maximum(p, 0)
         nd, ud, vd = (np.einsum("mk,mk->m", rays, local[k][q]) for k in ("n", "u", "v"))
@@ -221,7 +239,9 @@ def _intersect(local, rays: np.ndarray, candidates: np.ndarray) -> _Hits:
         size = local["size"][q]
         win = (p >= 0) & (lam > NEAR_M) & (lam < best.depth) & (s >= 0) & (s <= size[:, 0])
         win &= (t >= 0) & (t <= size[:, 1])
-        for buffer, value in zip((best.plane, best.depth, best.s, best.t, best.footprint), (p, lam, s, t, footprint)):
+        for buffer, value in zip(
+            (best.plane, best.depth, best.s, best.t, best.footprint), (p, lam, s, t, footprint)
+        ):
             buffer[win] = value[win]
     return best
 
@@ -260,8 +280,8 @@ def _lookup(image: np.ndarray, x: np.ndarray, y: np.ndarray, level: int, wrap: b
     map_y = np.zeros(rows * cols, np.float32)
     map_x[:n], map_y[:n] = x, y
     border = cv2.BORDER_WRAP if wrap else cv2.BORDER_REPLICATE
-    sampled = cv2.remap(image, map_x.reshape(rows, cols), map_y.reshape(rows, cols), cv2.INTER_LINEAR,
-                        borderMode=border)  # fmt: skip
+    maps = map_x.reshape(rows, cols), map_y.reshape(rows, cols)
+    sampled = cv2.remap(image, *maps, cv2.INTER_LINEAR, borderMode=border)
     return sampled.ravel()[:n]
 
 
@@ -280,4 +300,6 @@ def _boundary(plane: np.ndarray) -> np.ndarray:
 def _neighbour_planes(plane: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """(M, 9) planes seen at the 3x3 pixel centres around each (row, col): a sub-ray's candidates."""
     padded = np.pad(plane, 1, mode="edge")
-    return np.stack([padded[rows + 1 + dy, cols + 1 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)], 1)
+    return np.stack(
+        [padded[rows + 1 + dy, cols + 1 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)], 1
+    )

@@ -27,7 +27,7 @@ class Texture:
     wrap: bool = False
 
     @staticmethod
-    def from_image(image: np.ndarray, wrap: bool = False, min_size: int = 8) -> "Texture":
+    def from_image(image: np.ndarray, wrap: bool = False, min_size: int = 8) -> Texture:
         """Build the pyramid of ``image`` ((H, W) grey); periodic borders when ``wrap``."""
         level = np.ascontiguousarray(image, dtype=np.float32)
         levels = [level]
@@ -77,7 +77,9 @@ class Plane:
     def texture_shape(self) -> tuple[int, int]:
         """(H, W) texels a non-repeating texture needs to cover the rectangle once."""
         w, h = self.size_m
-        return max(8, int(np.ceil(h * self.texels_per_m))), max(8, int(np.ceil(w * self.texels_per_m)))
+        return max(8, int(np.ceil(h * self.texels_per_m))), max(
+            8, int(np.ceil(w * self.texels_per_m))
+        )
 
 
 @dataclass(frozen=True)
@@ -116,7 +118,9 @@ class SceneBuilder:
         self.textures.append(Texture.from_image(image, wrap))
         return len(self.textures) - 1
 
-    def rect(self, corner, edge_u, edge_v, texture: int, texels_per_m: float, dense: bool = False) -> Plane:
+    def rect(
+        self, corner, edge_u, edge_v, texture: int, texels_per_m: float, dense: bool = False
+    ) -> Plane:
         """Add the rectangle ``corner + a*edge_u + b*edge_v`` for a, b in [0, 1]."""
         plane = Plane(
             np.asarray(corner, np.float64),

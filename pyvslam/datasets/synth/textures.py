@@ -45,7 +45,9 @@ def _fine_energy_ratio(patch: np.ndarray) -> float:
     return float((fine**2).mean() / ((coarse**2).mean() + 1e-6))
 
 
-def photo_crop(photos: list[np.ndarray], rng: np.random.Generator, size_wh: tuple[int, int]) -> np.ndarray:
+def photo_crop(
+    photos: list[np.ndarray], rng: np.random.Generator, size_wh: tuple[int, int]
+) -> np.ndarray:
     """A crop of a random photo resized to ``size_wh``, avoiding flat and foliage-like areas.
 
     Up to 20 candidates are tried; the first with enough contrast and little fine-scale energy
@@ -57,7 +59,7 @@ def photo_crop(photos: list[np.ndarray], rng: np.random.Generator, size_wh: tupl
         photo = photos[int(rng.integers(len(photos)))]
         ph, pw = photo.shape
         cw = int(rng.integers(min(pw, 160), min(pw, 420) + 1))
-        ch = max(16, min(ph, int(round(cw * h / w))))
+        ch = max(16, min(ph, round(cw * h / w)))
         x0 = int(rng.integers(0, pw - cw + 1))
         y0 = int(rng.integers(0, ph - ch + 1))
         patch = photo[y0 : y0 + ch, x0 : x0 + cw]
@@ -66,7 +68,9 @@ def photo_crop(photos: list[np.ndarray], rng: np.random.Generator, size_wh: tupl
     return cv2.resize(patch, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
 
 
-def smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float, octaves: int = 4) -> np.ndarray:
+def smooth_noise(
+    rng: np.random.Generator, shape: tuple[int, int], scale_px: float, octaves: int = 4
+) -> np.ndarray:
     """Band-limited value noise in [-1, 1]: the sum of ``octaves`` upsampled random grids.
 
     Args:
@@ -123,7 +127,9 @@ def blocks(
     return img
 
 
-def collage(photos: list[np.ndarray], rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
+def collage(
+    photos: list[np.ndarray], rng: np.random.Generator, shape: tuple[int, int]
+) -> np.ndarray:
     """A facade-like collage: photo crops of random sizes on a blocks background, framed.
 
     Falls back to :func:`blocks` when there are no photos.
@@ -155,7 +161,9 @@ def smooth_paint(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray
     return blocks(rng, shape, count=max(12, int(h * w / 6000)), background=paint)
 
 
-def foliage(rng: np.random.Generator, shape: tuple[int, int], leaf_px: float = 6.0, period_px: int = 40) -> np.ndarray:
+def foliage(
+    rng: np.random.Generator, shape: tuple[int, int], leaf_px: float = 6.0, period_px: int = 40
+) -> np.ndarray:
     """Dense, self-similar leaves: a random leaf tile repeated every ``period_px`` texels.
 
     The tile layers random blobs from clumps (3x ``leaf_px``) down to single leaves: each
@@ -180,7 +188,9 @@ def foliage(rng: np.random.Generator, shape: tuple[int, int], leaf_px: float = 6
     return np.clip(img * drift, 0, 255).astype(np.float32)
 
 
-def _periodic_noise(rng: np.random.Generator, shape: tuple[int, int], sigma_px: float) -> np.ndarray:
+def _periodic_noise(
+    rng: np.random.Generator, shape: tuple[int, int], sigma_px: float
+) -> np.ndarray:
     """White noise blurred with periodic borders and scaled to about [-1, 1]: it tiles seamlessly."""
     pad = int(3 * sigma_px) + 1
     noise = np.pad(rng.normal(size=shape).astype(np.float32), pad, mode="wrap")
@@ -188,7 +198,9 @@ def _periodic_noise(rng: np.random.Generator, shape: tuple[int, int], sigma_px: 
     return blurred / (3 * blurred.std() + 1e-6)
 
 
-def checker_tiles(rng: np.random.Generator, shape: tuple[int, int], period_px: int = 8) -> np.ndarray:
+def checker_tiles(
+    rng: np.random.Generator, shape: tuple[int, int], period_px: int = 8
+) -> np.ndarray:
     """Fine two-tone tiles with grout lines, repeated exactly (a tiled floor or wall)."""
     h, w = shape
     yy, xx = np.mgrid[0:h, 0:w]

@@ -105,7 +105,11 @@ def sweep(frames: int) -> Trajectory:
         axis=1,
     )
     targets = np.stack(
-        [0.6 * np.sin(2 * np.pi * t / 13.0 + 1.0), 0.7 + 0.2 * np.sin(2 * np.pi * t / 7.0), np.full_like(t, 6.0)],
+        [
+            0.6 * np.sin(2 * np.pi * t / 13.0 + 1.0),
+            0.7 + 0.2 * np.sin(2 * np.pi * t / 7.0),
+            np.full_like(t, 6.0),
+        ],
         axis=1,
     )
     roll = np.deg2rad(3.0) * np.sin(2 * np.pi * t / 6.0)

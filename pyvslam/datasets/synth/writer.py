@@ -57,7 +57,9 @@ def scene_for(preset: str, seed: int = 0, frames: int | None = None, width: int 
     test renders build fast; the geometry does not depend on it.
     """
     detail = min(1.0, width / 640.0)
-    return get_preset(preset).scene(seed, trajectory_for(preset, frames), textures.load_photos(), detail)
+    return get_preset(preset).scene(
+        seed, trajectory_for(preset, frames), textures.load_photos(), detail
+    )
 
 
 def render(
@@ -101,8 +103,10 @@ def render(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    log.info("synth %s: %d frames %dx%d in %.1f s -> %s", preset, len(path), width, height,
-             time.perf_counter() - started, out)  # fmt: skip
+    seconds = time.perf_counter() - started
+    log.info(
+        "synth %s: %d frames %dx%d in %.1f s -> %s", preset, len(path), width, height, seconds, out
+    )
     return out
 
 
@@ -116,7 +120,9 @@ def _check_destination(out: Path) -> None:
         )
 
 
-def _write_frames(folder: Path, renderer: Renderer, path: Trajectory, seed: int, progress: bool, name: str) -> None:
+def _write_frames(
+    folder: Path, renderer: Renderer, path: Trajectory, seed: int, progress: bool, name: str
+) -> None:
     (folder / "rgb").mkdir()
     (folder / "mask").mkdir()
     dense = np.array([p.dense for p in renderer.scene.planes] + [False])  # index -1: sky
@@ -129,7 +135,9 @@ def _write_frames(folder: Path, renderer: Renderer, path: Trajectory, seed: int,
         image = np.clip(np.rint(view.image * shading * gain + noise), 0, 255).astype(np.uint8)
         stamp = f"{path.timestamps[i]:.6f}"
         _write_png(folder / "rgb" / f"{stamp}.png", image)
-        _write_png(folder / "mask" / f"{stamp}.png", np.where(dense[view.plane], 255, 0).astype(np.uint8))
+        _write_png(
+            folder / "mask" / f"{stamp}.png", np.where(dense[view.plane], 255, 0).astype(np.uint8)
+        )
 
 
 def _vignette(camera: Camera) -> np.ndarray:
@@ -146,11 +154,14 @@ def _write_png(path: Path, image: np.ndarray) -> None:
     path.write_bytes(data.tobytes())
 
 
-def _write_metadata(folder: Path, camera: Camera, path: Trajectory, fps: float, preset: str, seed: int,
-                    photos: bool) -> None:  # fmt: skip
+def _write_metadata(
+    folder: Path, camera: Camera, path: Trajectory, fps: float, preset: str, seed: int, photos: bool
+) -> None:
     stamps = [f"{t:.6f}" for t in path.timestamps]
     rows = "".join(f"{s} rgb/{s}.png\n" for s in stamps)
-    (folder / "rgb.txt").write_text(f"# synthetic grey images ({preset}, seed {seed})\n# timestamp filename\n{rows}")
+    (folder / "rgb.txt").write_text(
+        f"# synthetic grey images ({preset}, seed {seed})\n# timestamp filename\n{rows}"
+    )
     write_tum(folder / "groundtruth.txt", path)
     (folder / "camera.yaml").write_text(
         "%YAML:1.0\n"
