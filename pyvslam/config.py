@@ -64,7 +64,8 @@ class MappingConfig:
     keyframe_min_frames: int = 1
     keyframe_max_frames: int = 10
     keyframe_tracked_ratio: float = 0.8
-    keyframe_min_inliers: int = 100  # fewer tracked points than this: a keyframe now
+    keyframe_min_inliers: int = 60  # fewer tracked points than this: a keyframe now
+    keyframe_ref_min_obs: int = 3  # reference keyframe points count when seen this often
     min_triangulation_angle_deg: float = 1.0
     max_reprojection_px: float = 2.5
     local_keyframes: int = 10  # their points are the local map searched in each frame

@@ -232,7 +232,8 @@ class VisualOdometry:
         self._T_cw_last, self._last_ids, self._lost = T_cw, res.point_ids, 0
         self._frames_since_kf += 1
         t0 = time.perf_counter()
-        is_kf = need_keyframe(res.n_inliers, reference_tracked(the_map, self._ref_kf),
+        min_obs = self.config.mapping.keyframe_ref_min_obs if len(the_map.keyframes) > 2 else 2
+        is_kf = need_keyframe(res.n_inliers, reference_tracked(the_map, self._ref_kf, min_obs),
                               self._frames_since_kf, self.config.mapping)
         T_wc = invert(T_cw)
         if is_kf:

@@ -55,11 +55,19 @@ def match_brute_force(
     if not rows:
         return np.zeros((0, 2), np.int64)
     arr = np.array(rows, dtype=np.float64)
-    return _one_to_one(arr[:, 0].astype(np.int64), arr[:, 1].astype(np.int64), arr[:, 2])
+    return one_to_one(arr[:, 0].astype(np.int64), arr[:, 1].astype(np.int64), arr[:, 2])
 
 
-def _one_to_one(ia: np.ndarray, ib: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Keep, for each b, only its closest a (ties: lowest a), so no keypoint is used twice."""
+def one_to_one(ia: np.ndarray, ib: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Keep, for each b, only its closest a (ties: lowest a), so no keypoint is used twice.
+
+    Args:
+        ia, ib: (M,) int64 candidate pairs; dist: (M,) their distances.
+    Returns:
+        (K, 2) int64 pairs, sorted by ia.
+    """
+    if len(ia) == 0:
+        return np.zeros((0, 2), np.int64)
     order = np.lexsort((ia, dist, ib))
     ib_sorted = ib[order]
     first = np.r_[True, ib_sorted[1:] != ib_sorted[:-1]]
@@ -125,7 +133,7 @@ def match_candidates(ia: np.ndarray, ib: np.ndarray, desc_a: np.ndarray, desc_b:
     pts = np.flatnonzero(ok)
     if len(pts) == 0:
         return np.zeros((0, 2), np.int64)
-    pairs = _one_to_one(pts, best_k[pts], best[pts].astype(np.float64))
+    pairs = one_to_one(pts, best_k[pts], best[pts].astype(np.float64))
     return pairs[np.argsort(pairs[:, 0], kind="stable")]
 
 

@@ -15,7 +15,8 @@ import numpy as np
 from ..config import MappingConfig
 from ..frontend.features import level_sigma
 from ..frontend.initializer import triangulate
-from ..frontend.matching import match_candidates
+from ..frontend.matching import one_to_one
+from ._epipolar import epipolar_candidates
 from .map import Keyframe, Map
 
 log = logging.getLogger(__name__)
@@ -46,19 +47,16 @@ def triangulate_pair(the_map: Map, kf_a: Keyframe, kf_b: Keyframe, K: np.ndarray
         return 0
     uv_a, uv_b = kf_a.uv[free_a], kf_b.uv[free_b]
     oct_a, oct_b = kf_a.keypoints.octaves[free_a], kf_b.keypoints.octaves[free_b]
-    F = fundamental_between(T_a, T_b, K).astype(np.float32)
-    lines = np.c_[uv_b, np.ones(len(uv_b))].astype(np.float32) @ F.T  # (Nb, 3): lines in image a
-    num = np.c_[uv_a, np.ones(len(uv_a))].astype(np.float32) @ lines.T  # (Na, Nb)
-    den = lines[:, 0] ** 2 + lines[:, 1] ** 2
-    sig2 = (CHI2_1DOF * level_sigma(oct_a, scale_factor) ** 2).astype(np.float32)
-    # Candidates: b's epipolar line passes within the 1-dof chi-square bound of a.
-    near = num * num < sig2[:, None] * den[None, :]
-    # Neighbouring keyframes see a point at nearly the same scale: one level apart at most.
-    near &= np.abs(oct_a[:, None] - oct_b[None, :]) <= 1
-    ia, ib = np.nonzero(near)
-    pairs = match_candidates(ia.astype(np.int64), ib.astype(np.int64),
-                             kf_a.keypoints.descriptors[free_a], kf_b.keypoints.descriptors[free_b],
-                             config.triangulation_hamming, config.triangulation_ratio)
+    F = fundamental_between(T_a, T_b, K)
+    band2 = CHI2_1DOF * level_sigma(oct_a, scale_factor) ** 2
+    best_b, best, second = epipolar_candidates(
+        uv_a, uv_b, F, band2, oct_a, oct_b, kf_a.keypoints.descriptors[free_a],
+        kf_b.keypoints.descriptors[free_b],
+    )
+    ok = (best_b >= 0) & (best <= config.triangulation_hamming)
+    ok &= best < config.triangulation_ratio * second
+    idx = np.flatnonzero(ok)
+    pairs = one_to_one(idx, best_b[idx], best[idx].astype(np.float64))
     if len(pairs) == 0:
         return 0
     ia, ib = pairs[:, 0], pairs[:, 1]
