@@ -118,12 +118,7 @@ class Renderer:
         buffers = [np.zeros(shape, np.float32) for _ in range(3)]  # s, t, footprint
         xs = ((np.arange(cam.width) - cam.cx) / cam.fx).astype(np.float32)
         ys = ((np.arange(cam.height) - cam.cy) / cam.fy).astype(np.float32)
-        for p in range(len(self.scene.planes)):
-            box = self._bounding_box(
-                local["corner"][p], local["u"][p], local["v"][p], local["size"][p]
-            )
-            if box is None:
-                continue
+        for p, box in self._boxes(local):
             rows, cols = slice(box[1], box[3]), slice(box[0], box[2])
             x, y = xs[None, cols], ys[rows, None]
             # ray . axis for the rays d = (x, y, 1) of the box, for the normal and both edges
@@ -144,24 +139,25 @@ class Renderer:
                 np.copyto(buffer[rows, cols], value, where=win)
         return _Hits(plane.ravel(), depth.ravel(), *(b.ravel() for b in buffers))
 
-    def _bounding_box(self, corner, axis_u, axis_v, size) -> tuple[int, int, int, int] | None:
-        """Pixel box (x0, y0, x1, y1), ends exclusive, holding the rectangle's image; None if unseen."""
-        edge_u, edge_v = axis_u * size[0], axis_v * size[1]
-        quad = np.array([corner, corner + edge_u, corner + edge_u + edge_v, corner + edge_v])
-        poly = _clip_near(quad)
-        if len(poly) < 3:
-            return None
+    def _boxes(self, local: dict[str, np.ndarray]) -> list[tuple[int, tuple[int, int, int, int]]]:
+        """(plane, pixel box x0, y0, x1, y1 with exclusive ends) of every rectangle in view."""
         cam = self.camera
-        u = cam.fx * poly[:, 0] / poly[:, 2] + cam.cx
-        v = cam.fy * poly[:, 1] / poly[:, 2] + cam.cy
-        x0, y0 = max(int(np.floor(u.min())) - 1, 0), max(int(np.floor(v.min())) - 1, 0)
-        x1, y1 = (
-            min(int(np.ceil(u.max())) + 2, cam.width),
-            min(int(np.ceil(v.max())) + 2, cam.height),
-        )
-        if x0 >= x1 or y0 >= y1:
-            return None
-        return x0, y0, x1, y1
+        edge_u = local["u"] * local["size"][:, :1]
+        edge_v = local["v"] * local["size"][:, 1:]
+        c = local["corner"].astype(np.float64)
+        quads = np.stack([c, c + edge_u, c + edge_u + edge_v, c + edge_v], axis=1)  # (P, 4, 3)
+        z = quads[:, :, 2]
+        boxes = []
+        for p in np.nonzero((z >= NEAR_M).any(axis=1))[0]:
+            poly = quads[p] if (z[p] >= NEAR_M).all() else _clip_near(quads[p])
+            u = cam.fx * poly[:, 0] / poly[:, 2] + cam.cx
+            v = cam.fy * poly[:, 1] / poly[:, 2] + cam.cy
+            x0, y0 = max(int(np.floor(u.min())) - 1, 0), max(int(np.floor(v.min())) - 1, 0)
+            x1 = min(int(np.ceil(u.max())) + 2, cam.width)
+            y1 = min(int(np.ceil(v.max())) + 2, cam.height)
+            if x0 < x1 and y0 < y1:
+                boxes.append((int(p), (x0, y0, x1, y1)))
+        return boxes
 
     def _shade(self, local: dict[str, np.ndarray], hits: _Hits, rays: np.ndarray) -> np.ndarray:
         """Grey values of ``hits`` of ``rays`` ((M, 3)); sky where nothing was hit."""
@@ -184,15 +180,16 @@ class Renderer:
         """Trilinear texture lookup of hits on rectangles ``which`` at (s, t) metres."""
         out = np.empty(len(which), np.float32)
         level = np.log2(np.maximum(footprint, 1.0))
-        key = which * 64 + np.minimum(level.astype(np.int64), 63)
-        order = np.argsort(key, kind="stable")
+        key = which * 16 + np.minimum(level.astype(np.int64), 15)  # mip levels < 16
+        small = key.astype(np.int16) if len(self.scene.planes) < 2000 else key
+        order = np.argsort(small, kind="stable")  # radix sort for 16-bit keys
         groups, starts = np.unique(key[order], return_index=True)
         for g_key, lo, hi in zip(groups, starts, [*starts[1:], len(order)]):
             idx = order[lo:hi]
-            plane = self.scene.planes[int(g_key // 64)]
+            plane = self.scene.planes[int(g_key // 16)]
             texture = self.scene.textures[plane.texture]
             top = len(texture.levels) - 1
-            fine_level = min(int(g_key % 64), top)
+            fine_level = min(int(g_key % 16), top)
             coarse_level = min(fine_level + 1, top)
             frac = np.clip(level[idx] - fine_level, 0.0, 1.0) if fine_level < top else 0.0
             x = s[idx] * plane.texels_per_m - 0.5  # texel centres sit at integer coordinates
