@@ -259,3 +259,21 @@ def test_cli_renders_a_sequence_and_reports_an_unknown_preset(tmp_path, capsys):
     assert (out / "camera.yaml").read_text().startswith("%YAML:1.0")
     assert main(["synth", "--out", str(tmp_path / "bad"), "--preset", "jungle"]) == 1
     assert "drive_foliage" in capsys.readouterr().err
+
+
+def test_a_render_that_fails_midway_leaves_neither_output_nor_temporary_folder(
+    tmp_path, monkeypatch
+):
+    calls = {"n": 0}
+    original = Renderer.render
+
+    def failing(self, T_world_cam):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError("disk on fire")
+        return original(self, T_world_cam)
+
+    monkeypatch.setattr(Renderer, "render", failing)
+    with pytest.raises(OSError, match="disk on fire"):
+        synth.render(tmp_path / "seq", preset="sweep", frames=5, width=32, height=24)
+    assert list(tmp_path.iterdir()) == []
