@@ -56,13 +56,16 @@ class OrbExtractor:
         Returns:
             At most ``n_features`` keypoints, spread over the grid.
         """
-        kps = self._orb.detect(image, mask)
-        if len(kps) < self.config.n_features:
-            # Low contrast: ORB-SLAM lowers the FAST threshold rather than give up on the image.
-            kps = self._orb_low.detect(image, mask)
+        kps = list(self._orb.detect(image, mask))
+        pts = cv2.KeyPoint_convert(kps).reshape(-1, 2) if kps else np.zeros((0, 2), np.float32)
+        # Cells the strong threshold left empty get a second pass at the low threshold, as
+        # ORB-SLAM does per cell: faint texture (road, walls) then gets its share too.
+        empty = self._empty_cells_mask(pts, image.shape, mask) if self.config.fill_empty_cells else None
+        if empty is not None:
+            kps += list(self._orb_low.detect(image, empty))
+            pts = cv2.KeyPoint_convert(kps).reshape(-1, 2) if kps else pts
         if len(kps) == 0:
             return Keypoints.empty()
-        pts = cv2.KeyPoint_convert(kps).reshape(-1, 2)
         responses = np.array([k.response for k in kps], np.float32)
         keep = spread_over_grid(pts, responses, image.shape, self.config.grid_cell_px,
                                 self.config.n_features)
@@ -72,6 +75,25 @@ class OrbExtractor:
         if desc is None or len(kps) == 0:
             return Keypoints.empty()
         return _to_keypoints(kps, desc)
+
+
+    def _empty_cells_mask(self, pts: np.ndarray, shape: tuple[int, ...],
+                          mask: np.ndarray | None) -> np.ndarray | None:
+        """(H, W) uint8 mask of the grid cells holding no keypoint, or None if there are none."""
+        cell = self.config.grid_cell_px
+        h, w = shape[:2]
+        rows, cols = int(np.ceil(h / cell)), int(np.ceil(w / cell))
+        counts = np.zeros(rows * cols, np.int64)
+        if len(pts):
+            idx = (pts[:, 1] // cell).astype(np.int64) * cols + (pts[:, 0] // cell).astype(np.int64)
+            counts = np.bincount(np.clip(idx, 0, rows * cols - 1), minlength=rows * cols)
+        empty = (counts == 0).reshape(rows, cols)
+        if not empty.any():
+            return None
+        out = np.repeat(np.repeat(empty.astype(np.uint8) * 255, cell, 0), cell, 1)[:h, :w]
+        if mask is not None:
+            out = np.where(mask > 0, out, 0).astype(np.uint8)
+        return np.ascontiguousarray(out)
 
 
 def _to_keypoints(kps: tuple, desc: np.ndarray) -> Keypoints:

@@ -1,0 +1,89 @@
+"""Two-view initialization on synthetic views: model selection, pose recovery, rejection."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pyvslam.config import InitConfig
+from pyvslam.frontend.initializer import TwoViewRejection, TwoViewResult, initialize_two_view
+
+K = np.array([[700.0, 0, 600], [0, 700.0, 185], [0, 0, 1]])
+
+
+def _rot_y(deg: float) -> np.ndarray:
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+def _views(points: np.ndarray, R: np.ndarray, t: np.ndarray, noise: float, seed: int = 0):
+    """Pixels of world points in camera 1 (identity) and camera 2 (x2 = R x1 + t)."""
+    rng = np.random.default_rng(seed)
+    p2 = points @ R.T + t
+    uv1 = (points @ K.T)[:, :2] / points[:, 2:3]
+    uv2 = (p2 @ K.T)[:, :2] / p2[:, 2:3]
+    uv1 += rng.normal(0, noise, uv1.shape)
+    uv2 += rng.normal(0, noise, uv2.shape)
+    return uv1, uv2
+
+
+def _general_scene(n: int = 400, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.c_[rng.uniform(-6, 6, n), rng.uniform(-2, 2, n), rng.uniform(5, 20, n)]
+
+
+def _planar_scene(n: int = 400, seed: int = 2) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(-4, 4, n), rng.uniform(-2, 2, n)
+    return np.c_[x, y, 8.0 + 0.3 * x]  # a slanted wall
+
+
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    c = (np.trace(Ra.T @ Rb) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+def test_general_scene_picks_fundamental_and_recovers_motion():
+    R, t = _rot_y(3.0), np.array([0.3, 0.0, -1.0])
+    uv1, uv2 = _views(_general_scene(), R, t, noise=0.5)
+    res = initialize_two_view(uv1, uv2, K, InitConfig(), seed=0)
+    assert isinstance(res, TwoViewResult), res
+    assert res.model == "F"
+    assert _angle_deg(res.T_cam2_cam1[:3, :3], R) < 0.3
+    t_est = res.T_cam2_cam1[:3, 3]
+    assert np.degrees(np.arccos(t_est @ t / np.linalg.norm(t))) < 3.0
+    assert len(res.points_cam1) >= 300
+
+
+def test_planar_scene_picks_homography_and_recovers_motion():
+    R, t = _rot_y(4.0), np.array([1.0, 0.1, -0.5])
+    uv1, uv2 = _views(_planar_scene(), R, t, noise=0.5)
+    res = initialize_two_view(uv1, uv2, K, InitConfig(), seed=0)
+    assert isinstance(res, TwoViewResult), res
+    assert res.model == "H"
+    assert _angle_deg(res.T_cam2_cam1[:3, :3], R) < 0.5
+    t_est = res.T_cam2_cam1[:3, 3]
+    assert np.degrees(np.arccos(t_est @ t / np.linalg.norm(t))) < 5.0
+
+
+@pytest.mark.parametrize("baseline", [0.0, 0.01])
+def test_too_little_parallax_is_rejected(baseline):
+    R, t = _rot_y(1.0), np.array([baseline, 0.0, 0.0])
+    uv1, uv2 = _views(_general_scene(), R, t, noise=0.5)
+    res = initialize_two_view(uv1, uv2, K, InitConfig(), seed=0)
+    assert isinstance(res, TwoViewRejection)
+
+
+def test_too_few_matches_is_rejected_with_a_reason():
+    uv1, uv2 = _views(_general_scene(50), _rot_y(2.0), np.array([0.5, 0, -1.0]), noise=0.5)
+    res = initialize_two_view(uv1, uv2, K, InitConfig(min_matches=100), seed=0)
+    assert isinstance(res, TwoViewRejection)
+    assert "50 matches" in res.reason
+
+
+def test_same_seed_same_result():
+    uv1, uv2 = _views(_general_scene(), _rot_y(3.0), np.array([0.3, 0.0, -1.0]), noise=1.0)
+    a = initialize_two_view(uv1, uv2, K, InitConfig(), seed=3)
+    b = initialize_two_view(uv1, uv2, K, InitConfig(), seed=3)
+    assert np.array_equal(a.T_cam2_cam1, b.T_cam2_cam1)
+    assert np.array_equal(a.points_cam1, b.points_cam1)
