@@ -46,7 +46,7 @@ def _dataset(args: argparse.Namespace) -> int:
         args.seq or list(SHARED_CLIPS), args.out, data_root=args.data_root, synth=args.synth,
         l=args.l, th=args.th, n=args.n, every=args.every, grouping=args.grouping,
         val_fraction=args.val_fraction, seed=args.seed, n_features=args.n_features,
-        max_boxes=args.max_boxes,
+        max_boxes=args.max_boxes, max_iou=args.max_iou, tiles=args.tiles,
     )
     print(json.dumps({"frames": summary.frames, "boxes": summary.boxes}))
     print(f"wrote {summary.root / 'data.yaml'}")
@@ -97,6 +97,10 @@ def register(subparsers) -> None:
                    help="eq11: the paper's classes; raw: the l GGCM-E counts as classes")
     p.add_argument("--max-boxes", type=int, default=None,
                    help="at most this many boxes per frame, a seeded random subset (CPU training)")
+    p.add_argument("--max-iou", type=float, default=None,
+                   help="keep a seeded greedy subset of boxes overlapping by at most this IoU")
+    p.add_argument("--tiles", action="store_true",
+                   help="write square tiles of each frame's short side (boxes stay large)")
     p.add_argument("--val-fraction", type=float, default=0.2)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_dataset)

@@ -111,6 +111,80 @@ def thin_boxes(rows: np.ndarray, max_boxes: int | None, rng: np.random.Generator
     return rows
 
 
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(M, K) IoU of label rows ``a`` (M, 5) and ``b`` (K, 5), both ``class cx cy w h``.
+
+    The IoU is a ratio of areas, so it is the same in normalized and in pixel coordinates.
+    """
+    a1, a2 = a[:, None, 1:3] - a[:, None, 3:5] / 2, a[:, None, 1:3] + a[:, None, 3:5] / 2
+    b1, b2 = b[None, :, 1:3] - b[None, :, 3:5] / 2, b[None, :, 1:3] + b[None, :, 3:5] / 2
+    inter = np.clip(np.minimum(a2, b2) - np.maximum(a1, b1), 0, None).prod(axis=2)
+    union = a[:, None, 3] * a[:, None, 4] + b[None, :, 3] * b[None, :, 4] - inter
+    return inter / np.maximum(union, 1e-12)
+
+
+def non_overlapping(rows: np.ndarray, max_iou: float, rng: np.random.Generator) -> np.ndarray:
+    """A greedy subset of label rows in which no two boxes overlap by more than ``max_iou``.
+
+    ~800 same-size boxes of a KITTI frame overlap heavily and often disagree on the class: a
+    detector cannot output them (its NMS keeps one of each overlapping group), so as targets they
+    contradict each other. Visiting the boxes in a seeded random order and keeping each one that
+    overlaps no kept box above the bound still covers the textured regions, one box per place.
+
+    Args:
+        rows: (K, 5) ``class cx cy w h``.
+        max_iou: the largest IoU allowed between two kept boxes, in [0, 1).
+        rng: picks the visiting order (same seed, same subset).
+
+    Returns:
+        (J, 5) the kept rows, in their original order.
+    """
+    if not 0 <= max_iou < 1:
+        raise DatasetBuildError(f"max_iou={max_iou}: expected a number in [0, 1)")
+    if len(rows) == 0:
+        return rows
+    iou = box_iou(rows, rows)
+    free = np.ones(len(rows), dtype=bool)
+    kept = []
+    for i in rng.permutation(len(rows)):
+        if free[i]:
+            kept.append(i)
+            free &= iou[i] <= max_iou  # also clears i itself (IoU 1 with itself)
+    return rows[np.sort(kept)]
+
+
+def square_tiles(width: int, height: int) -> list[tuple[int, int, int]]:
+    """Square tiles of the image's short side that cover it, evenly spaced, overlapping a little.
+
+    At imgsz 320 a whole 1226 x 370 KITTI frame is shrunk 3.8 times and a 33 px patch becomes
+    ~9 px, at the limit of YOLOv8's stride-8 head; a 370 px tile is shrunk only 1.16 times
+    (~28 px boxes). The training set and the run-time filter cut frames the same way.
+
+    Returns:
+        ``(x0, y0, side)`` per tile, pixels: 4 tiles for 1226 x 370, 2 for 640 x 480.
+    """
+    side, long = min(width, height), max(width, height)
+    count = int(np.ceil(long / side))
+    starts = np.round(np.linspace(0, long - side, count)).astype(int) if count > 1 else [0]
+    if width >= height:
+        return [(int(s), 0, side) for s in starts]
+    return [(0, int(s), side) for s in starts]
+
+
+def tile_rows(rows: np.ndarray, width: int, height: int, tile: tuple[int, int, int]) -> np.ndarray:
+    """The label rows (normalized to the whole image) whose centre is in a tile, in its frame.
+
+    Boxes are clipped to the tile; the rows come back normalized to the tile's side.
+    """
+    x0, y0, side = tile
+    px = rows[:, 1:] * np.array([width, height, width, height], dtype=np.float64)
+    inside = (px[:, 0] >= x0) & (px[:, 0] < x0 + side) & (px[:, 1] >= y0) & (px[:, 1] < y0 + side)
+    px, ids = px[inside], rows[inside, 0]
+    lo = np.clip(px[:, :2] - px[:, 2:] / 2 - [x0, y0], 0, side)
+    hi = np.clip(px[:, :2] + px[:, 2:] / 2 - [x0, y0], 0, side)
+    return np.column_stack([ids, (lo + hi) / 2 / side, (hi - lo) / side])
+
+
 def split_by_frame(keys: Sequence[str], val_fraction: float = 0.2, seed: int = 0) -> set[str]:
     """The keys (one per frame) that go to validation: a seeded permutation, round(f * N) of them.
 
@@ -185,6 +259,23 @@ def write_data_yaml(root: Path, names: dict[int, str], extra: dict | None = None
     return path
 
 
+def _pieces(key: str, image: np.ndarray, rows: np.ndarray, tiles: bool):
+    """(name, image, rows) to write for one frame: the frame itself, or its square tiles."""
+    if not tiles:
+        yield key, image, rows
+        return
+    h, w = image.shape[:2]
+    for j, tile in enumerate(square_tiles(w, h)):
+        x0, y0, side = tile
+        yield f"{key}_t{j}", image[y0 : y0 + side, x0 : x0 + side], tile_rows(rows, w, h, tile)
+
+
+def _write_image(out: Path, split: str, name: str, image: np.ndarray, rows: np.ndarray) -> None:
+    cv2.imwrite(str(out / "images" / split / f"{name}.png"), image)
+    text = "".join(f"{int(r[0])} {r[1]:.6f} {r[2]:.6f} {r[3]:.6f} {r[4]:.6f}\n" for r in rows)
+    (out / "labels" / split / f"{name}.txt").write_text(text)
+
+
 def _collect(frames, collect, **params):
     if collect is None:
         from .patches import collect_patches as collect
@@ -203,6 +294,8 @@ def build_dataset(
     val_fraction: float = 0.2,
     seed: int = 0,
     max_boxes: int | None = None,
+    max_iou: float | None = None,
+    tiles: bool = False,
     collect=None,
 ) -> DatasetSummary:
     """Write a YOLO dataset from the semantic patches of some sequences.
@@ -214,6 +307,10 @@ def build_dataset(
         grouping: ``eq11`` (the paper's C classes) or ``raw`` (the l GGCM-E counts).
         val_fraction, seed: the by-frame split (the seed also picks the capped boxes).
         max_boxes: at most this many boxes per frame (None: all); see :func:`thin_boxes`.
+        max_iou: keep only a subset of boxes overlapping each other by at most this IoU
+            (None: all); see :func:`non_overlapping`. Applied before ``max_boxes``.
+        tiles: write each frame as the square tiles of :func:`square_tiles` (one image and
+            label file per tile, ``<key>_t<j>``), all in the frame's split.
         collect: the patch collector (default ``collect_patches``), replaceable in tests.
 
     Returns:
@@ -237,6 +334,9 @@ def build_dataset(
             at = ps.frame == index
             key = f"{_slug(name)}_{int(index):06d}"
             labels = box_labels(ps.xy[at], ids[at], n, image.shape[1], image.shape[0])
+            labels = np.unique(labels, axis=0) if len(labels) else labels
+            if max_iou is not None:
+                labels = non_overlapping(labels, max_iou, rng)
             rows[key] = thin_boxes(labels, max_boxes, rng)
             images[key] = image
         summary.sources.append(name)
@@ -247,14 +347,13 @@ def build_dataset(
     summary.boxes = {"train": [0] * len(names), "val": [0] * len(names)}
     for key, label in rows.items():
         split = "val" if key in val else "train"
-        cv2.imwrite(str(out / "images" / split / f"{key}.png"), images[key])
-        text = "".join(f"{int(r[0])} {r[1]:.6f} {r[2]:.6f} {r[3]:.6f} {r[4]:.6f}\n" for r in label)
-        (out / "labels" / split / f"{key}.txt").write_text(text)
-        summary.frames[split] += 1
-        counts = np.bincount(label[:, 0].astype(np.int64), minlength=len(names))
-        summary.boxes[split] = [a + int(b) for a, b in zip(summary.boxes[split], counts)]
+        for name, image, part in _pieces(key, images[key], label, tiles):
+            _write_image(out, split, name, image, part)
+            summary.frames[split] += 1
+            counts = np.bincount(part[:, 0].astype(np.int64), minlength=len(names))
+            summary.boxes[split] = [a + int(b) for a, b in zip(summary.boxes[split], counts)]
     extra = {"nc": len(names), "l": l, "th": th, "n": n, "grouping": grouping, "seed": seed,
-             "max_boxes": max_boxes}
+             "max_boxes": max_boxes, "max_iou": max_iou, "tiles": "short_side" if tiles else "none"}
     write_data_yaml(out, names, extra)
     (out / "summary.json").write_text(json.dumps(summary.to_json(), indent=2))
     return summary

@@ -27,6 +27,8 @@ import numpy as np
 os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
 import onnxruntime as ort  # noqa: E402
 
+from .yolo_dataset import square_tiles  # noqa: E402  (the training set's tiling)
+
 log = logging.getLogger(__name__)
 
 #: The model shipped with the package (see data/models/MODEL_CARD.md).
@@ -171,6 +173,11 @@ class ModelInfo:
     def nc(self) -> int:
         return len(self.names)
 
+    @property
+    def tiles(self) -> str:
+        """How a frame is cut before detection: ``short_side`` (square tiles, as trained) or ``none``."""
+        return self.meta.get("tiles", "none")
+
 
 def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
     """Check the input is a static 1x3xSxS and the class count in the metadata fits the output."""
@@ -234,6 +241,26 @@ class Detector:
         boxed, gain, pad = letterbox(image, self.info.imgsz)
         (output,) = self.session.run(None, {self._input: to_blob(boxed)})
         return decode(output, gain, pad, image.shape[:2], self.conf, self.iou)
+
+    def detect_frame(self, image: np.ndarray) -> Detections:
+        """Detect in a whole frame, cut into the tiles the model was trained on (if any).
+
+        A model trained on square tiles of the short side (metadata ``tiles=short_side``) sees
+        each tile on its own (4 network runs for a 1226 x 370 KITTI frame); the boxes are
+        shifted back into frame pixels and pooled. Boxes are not merged across tiles: where
+        tiles overlap, one patch may be found twice, which changes no keypoint mask.
+        """
+        if self.info.tiles == "none":
+            return self(image)
+        if self.info.tiles != "short_side":
+            raise ModelLoadError(f"{self.info.path}: metadata tiles={self.info.tiles!r}: "
+                                 "expected 'none' or 'short_side'")
+        h, w = image.shape[:2]
+        parts = []
+        for x0, y0, side in square_tiles(w, h):
+            det = self(image[y0 : y0 + side, x0 : x0 + side])
+            parts.append((det.xyxy + np.array([x0, y0, x0, y0], np.float32), det.conf, det.cls))
+        return Detections(*(np.concatenate([p[k] for p in parts]) for k in range(3)))
 
 
 def _parse_classes(text: str, nc: int) -> tuple[int, ...]:
@@ -323,7 +350,7 @@ class YoloFilter:
         self._last_image = image.copy()
         if reuse and self._mask is not None and self._mask.shape == image.shape[:2]:
             return self._mask
-        self._boxes = self.detector(image)
+        self._boxes = self.detector.detect_frame(image)
         mask = np.full(image.shape[:2], 255, dtype=np.uint8)
         for (x1, y1, x2, y2), c in zip(self._boxes.xyxy, self._boxes.cls):
             if c in self.drop_ids:

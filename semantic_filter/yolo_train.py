@@ -187,7 +187,8 @@ def export_onnx(
 
     ultralytics already writes ``names``, ``imgsz``, ``stride`` and friends into
     ``metadata_props``; this adds ``nc`` and, from the training ``data.yaml`` when found,
-    ``l``, ``th``, ``n`` and ``grouping``, so the runtime can check the model fits.
+    ``l``, ``th``, ``n``, ``grouping``, ``max_iou`` and ``tiles``, so the runtime can check the
+    model fits and cut frames the way the training set was cut.
     """
     weights, out = Path(weights), Path(out)
     if not weights.is_file():
@@ -212,11 +213,11 @@ def export_onnx(
 
 
 def _dataset_meta(yolo) -> dict[str, str]:
-    """l, th, n, grouping of the dataset the weights were trained on (from its data.yaml)."""
+    """l, th, n, grouping, max_iou, tiles of the weights' training set (from its data.yaml)."""
     import yaml
 
     data = (getattr(yolo, "ckpt", None) or {}).get("train_args", {}).get("data")
     if not data or not Path(data).is_file():
         return {}
     doc = yaml.safe_load(Path(data).read_text()) or {}
-    return {k: str(doc[k]) for k in ("l", "th", "n", "grouping") if k in doc}
+    return {k: str(doc[k]) for k in ("l", "th", "n", "grouping", "max_iou", "tiles") if k in doc}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -135,3 +136,71 @@ def test_thin_boxes_drops_duplicates_and_caps_deterministically():
     b = thin_boxes(many, 20, np.random.default_rng(5))
     assert len(a) == 20 and np.array_equal(a, b)
     assert len(np.unique(a, axis=0)) == 20  # a subset, no repeats
+
+
+def test_non_overlapping_keeps_no_pair_above_the_bound():
+    from semantic_filter.yolo_dataset import box_iou, non_overlapping
+
+    rng = np.random.default_rng(3)
+    centres = rng.uniform(0.05, 0.95, (400, 2))
+    rows = np.column_stack([rng.integers(0, 6, 400), centres, np.full((400, 2), 0.05)])
+    kept = non_overlapping(rows, 0.15, np.random.default_rng(0))
+    iou = box_iou(kept, kept)
+    np.fill_diagonal(iou, 0)
+    assert iou.max() <= 0.15
+    # Maximal: every dropped box overlaps some kept box above the bound.
+    dropped = rows[~(rows[:, None, :] == kept[None]).all(axis=2).any(axis=1)]
+    assert len(dropped) + len(kept) == 400 and (box_iou(dropped, kept).max(axis=1) > 0.15).all()
+    again = non_overlapping(rows, 0.15, np.random.default_rng(0))
+    assert np.array_equal(kept, again)
+    with pytest.raises(DatasetBuildError, match="max_iou"):
+        non_overlapping(rows, 1.0, np.random.default_rng(0))
+
+
+def test_box_iou_of_known_boxes():
+    from semantic_filter.yolo_dataset import box_iou
+
+    a = np.array([[0, 0.5, 0.5, 0.2, 0.2]])
+    b = np.array([[1, 0.6, 0.5, 0.2, 0.2], [2, 0.9, 0.9, 0.1, 0.1]])
+    # Shifted by half a side: intersection 0.1 x 0.2, union 2 * 0.04 - 0.02.
+    assert np.allclose(box_iou(a, b), [[0.02 / 0.06, 0.0]])
+
+
+def test_square_tiles_cover_kitti_and_tum_frames():
+    from semantic_filter.yolo_dataset import square_tiles
+
+    assert square_tiles(1226, 370) == [(0, 0, 370), (285, 0, 370), (571, 0, 370), (856, 0, 370)]
+    assert square_tiles(640, 480) == [(0, 0, 480), (160, 0, 480)]
+    assert square_tiles(300, 500) == [(0, 0, 300), (0, 200, 300)]
+    assert square_tiles(64, 64) == [(0, 0, 64)]
+
+
+def test_tile_rows_move_boxes_into_the_tile():
+    from semantic_filter.yolo_dataset import tile_rows
+
+    w, h = 1226, 370
+    px = np.array([[3, 300.0, 100.0, 33, 33], [4, 370.0, 20.0, 33, 33], [5, 1000.0, 200.0, 33, 33]])
+    rows = px / [1, w, h, w, h]
+    got = tile_rows(rows, w, h, (285, 0, 370))
+    assert got[:, 0].tolist() == [3, 4]  # the box centred at x = 1000 lies in another tile
+    # Box 3 (x 283.5..316.5) is clipped at the tile's left edge x = 285.
+    assert np.allclose(got[0, 1:] * 370, [(0 + 31.5) / 2, 100, 31.5, 33])
+    assert np.allclose(got[1, 1:] * 370, [85, 20, 33, 33])
+
+
+def test_build_dataset_tiles_and_max_iou(tmp_path):
+    rng = np.random.default_rng(0)
+    frames = [(i, rng.integers(0, 255, (48, 100), dtype=np.uint8)) for i in range(6)]
+    summary = build_dataset([("A", frames)], tmp_path / "ds", n=10, collect=fake_collect,
+                            tiles=True, max_iou=0.1)
+    assert summary.frames == {"train": 3 * 5, "val": 3 * 1}  # 3 tiles of 48 x 48 per frame
+    for p in (tmp_path / "ds" / "images" / "train").glob("*.png"):
+        assert cv2.imread(str(p), cv2.IMREAD_GRAYSCALE).shape == (48, 48)
+    labels = {**read_split(tmp_path / "ds", "train"), **read_split(tmp_path / "ds", "val")}
+    # Tiles start at x = 0, 26, 52; the fake boxes are centred at x = 40 (id 1) and 60 (id 5).
+    assert labels["A_000000_t0"][:, 0].tolist() == [1]
+    assert labels["A_000000_t1"][:, 0].tolist() == [1, 5]
+    assert labels["A_000000_t2"][:, 0].tolist() == [5]
+    assert np.allclose(labels["A_000000_t1"][0, 1:] * 48, [40 - 26, 30, 10, 10], atol=1e-4)
+    doc = yaml.safe_load((tmp_path / "ds" / "data.yaml").read_text())
+    assert doc["tiles"] == "short_side" and doc["max_iou"] == 0.1
