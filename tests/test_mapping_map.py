@@ -1,0 +1,91 @@
+"""Map bookkeeping (ids, observations, release of old keyframes) and triangulation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pyvslam.config import MappingConfig
+from pyvslam.frontend.pose import project
+from pyvslam.mapping.keyframes import cull_recent_points, need_keyframe
+from pyvslam.mapping.map import Map, invert
+from pyvslam.mapping.triangulation import triangulate_pair
+from pyvslam.types import Keypoints
+
+K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+
+
+def _kps(uv: np.ndarray, desc: np.ndarray) -> Keypoints:
+    n = len(uv)
+    return Keypoints(uv.astype(np.float32), np.full(n, 31, np.float32), np.zeros(n, np.int32),
+                     np.zeros(n, np.float32), np.ones(n, np.float32), desc)
+
+
+def _keyframe(the_map, index, T_wc, uv, desc, point_ids=None):
+    pids = np.full(len(uv), -1, np.int64) if point_ids is None else point_ids
+    return the_map.add_keyframe(index, float(index), T_wc, _kps(uv, desc), uv, pids)
+
+
+def test_ids_are_reused_lowest_first_and_removal_clears_observations():
+    m = Map(capacity=4)
+    ids = m.add_points(np.zeros((3, 3)), np.zeros((3, 32), np.uint8), 0, n_obs=1)
+    assert ids.tolist() == [0, 1, 2]
+    kf = _keyframe(m, 0, np.eye(4), np.zeros((3, 2)), np.zeros((3, 32), np.uint8), ids.copy())
+    m.remove_points(np.array([1]))
+    assert kf.point_ids.tolist() == [0, -1, 2]
+    more = m.add_points(np.ones((3, 3)), np.zeros((3, 32), np.uint8), 0, n_obs=1)
+    assert more.tolist() == [1, 3, 4]  # the free slot first, then growth past the capacity
+    assert m.n_points == 5
+
+
+def test_released_keyframes_keep_their_pose_and_orphans_die():
+    m = Map()
+    desc = np.zeros((2, 32), np.uint8)
+    ids = m.add_points(np.zeros((2, 3)), desc, 0, n_obs=0)
+    old = _keyframe(m, 0, np.eye(4), np.zeros((2, 2)), desc, ids.copy())
+    T = np.eye(4)
+    T[0, 3] = 1.0
+    _keyframe(m, 1, T, np.zeros((2, 2)), desc, np.array([ids[0], -1]))
+    m.release_old_keyframes(keep=1)
+    assert not old.has_data and np.array_equal(old.T_world_cam, np.eye(4))
+    assert m.alive[ids[0]] and not m.alive[ids[1]]  # point 1 was only seen by the old one
+    assert m.n_obs[ids[0]] == 1
+
+
+def test_triangulation_recovers_points_seen_by_two_keyframes():
+    rng = np.random.default_rng(0)
+    X = np.c_[rng.uniform(-3, 3, 200), rng.uniform(-2, 2, 200), rng.uniform(4, 10, 200)]
+    desc = rng.integers(0, 256, (200, 32), dtype=np.uint8)
+    T_b = np.eye(4)
+    T_a = np.eye(4)
+    T_a[:3, 3] = [0.8, 0.0, 0.3]  # camera a moved right and forward (T_world_cam)
+    m = Map()
+    uv_b, _ = project(invert(T_b), X, K)
+    uv_a, _ = project(invert(T_a), X, K)
+    order = rng.permutation(200)  # a lists its keypoints in another order
+    kf_b = _keyframe(m, 0, T_b, uv_b, desc)
+    kf_a = _keyframe(m, 1, T_a, uv_a[order], desc[order])
+    n = triangulate_pair(m, kf_a, kf_b, K, MappingConfig(), scale_factor=1.2)
+    assert n >= 150
+    ids = kf_a.point_ids[kf_a.point_ids >= 0]
+    truth = X[order][kf_a.point_ids >= 0]
+    assert np.abs(m.xyz[ids] - truth).max() < 1e-6
+    assert np.array_equal(np.sort(kf_b.point_ids[kf_b.point_ids >= 0]), np.sort(ids))
+
+
+def test_keyframe_rules():
+    cfg = MappingConfig(keyframe_min_frames=1, keyframe_max_frames=10, keyframe_tracked_ratio=0.8,
+                        keyframe_min_inliers=60)
+    assert not need_keyframe(500, 550, 3, cfg)
+    assert need_keyframe(400, 550, 3, cfg)  # tracked fewer than 80% of the reference's points
+    assert need_keyframe(500, 550, 10, cfg)  # too long since the last one
+    assert need_keyframe(50, 55, 2, cfg)  # too few points tracked at all
+    assert not need_keyframe(10, 550, 0, cfg)
+
+
+def test_culling_removes_young_points_rarely_found():
+    m = Map()
+    ids = m.add_points(np.zeros((3, 3)), np.zeros((3, 32), np.uint8), 0, n_obs=3)
+    m.visible[ids] = 10
+    m.found[ids] = [1, 5, 9]  # 10%, 50%, 90% of the frames that should have seen them
+    removed = cull_recent_points(m, 1, MappingConfig(cull_found_ratio=0.25))
+    assert removed == 1 and m.alive.tolist()[:3] == [False, True, True]
