@@ -79,38 +79,40 @@ def one_to_one(ia: np.ndarray, ib: np.ndarray, dist: np.ndarray) -> np.ndarray:
 def search_by_projection(
     proj_uv: np.ndarray,
     point_desc: np.ndarray,
-    radius_px: np.ndarray | float,
+    radius_px: float,
     kps_uv: np.ndarray,
     kps_desc: np.ndarray,
     max_hamming: int,
     ratio: float,
     tree: cKDTree | None = None,
+    max_candidates: int = 10,
 ) -> np.ndarray:
     """Match projected map points to keypoints within a radius.
 
     Args:
         proj_uv: (P, 2) predicted pixel positions of map points (undistorted).
         point_desc: (P, 32) uint8 descriptors of those points.
-        radius_px: search radius in pixels, scalar or (P,).
+        radius_px: search radius in pixels.
         kps_uv: (N, 2) undistorted keypoint positions.
         kps_desc: (N, 32) uint8 keypoint descriptors.
         max_hamming: largest accepted distance.
         ratio: best must be below ``ratio`` times the second best candidate in the radius.
         tree: a cKDTree over ``kps_uv``, when the caller already has one.
+        max_candidates: only the nearest this many keypoints in the radius are compared.
     Returns:
         (M, 2) int64 pairs (point index, keypoint index), one-to-one, sorted by point index.
     """
     if len(proj_uv) == 0 or len(kps_uv) == 0:
         return np.zeros((0, 2), np.int64)
     tree = tree if tree is not None else cKDTree(kps_uv)
-    radius = np.broadcast_to(np.asarray(radius_px, dtype=np.float64), (len(proj_uv),))
-    lists = tree.query_ball_point(proj_uv, radius)
-    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    if counts.sum() == 0:
-        return np.zeros((0, 2), np.int64)
-    pi = np.repeat(np.arange(len(proj_uv)), counts)
-    ki = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(counts.sum()))
-    return match_candidates(pi, ki, point_desc, kps_desc, max_hamming, ratio)
+    radius = float(radius_px)
+    # The k nearest keypoints within the radius, as fixed-size arrays (no per-point lists).
+    k = min(max_candidates, len(kps_uv))
+    dist, idx = tree.query(proj_uv, k=k, distance_upper_bound=radius)
+    dist, idx = dist.reshape(len(proj_uv), k), idx.reshape(len(proj_uv), k)
+    pi, col = np.nonzero(np.isfinite(dist))
+    return match_candidates(pi.astype(np.int64), idx[pi, col].astype(np.int64), point_desc,
+                            kps_desc, max_hamming, ratio)
 
 
 def match_candidates(ia: np.ndarray, ib: np.ndarray, desc_a: np.ndarray, desc_b: np.ndarray,

@@ -64,8 +64,10 @@ def _gauss_newton(T: np.ndarray, X: np.ndarray, uv: np.ndarray, inv_sigma2: np.n
         J[:, 1, 2] = fy * x * iz
         J[:, 1, 4] = fy * iz
         J[:, 1, 5] = -fy * y * iz2
-        H = np.einsum("n,nki,nkj->ij", w, J, J)
-        g = np.einsum("n,nki,nk->i", w, J, r)
+        Jf = J.reshape(-1, 6)
+        Jw = (J * np.broadcast_to(w, len(X))[:, None, None]).reshape(-1, 6)
+        H = Jw.T @ Jf
+        g = Jw.T @ r.reshape(-1)
         try:
             xi = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
         except np.linalg.LinAlgError:
@@ -74,7 +76,7 @@ def _gauss_newton(T: np.ndarray, X: np.ndarray, uv: np.ndarray, inv_sigma2: np.n
         dT[:3, :3] = _so3_exp(xi[:3])
         dT[:3, 3] = xi[3:]
         T = dT @ T
-        if np.linalg.norm(xi) < 1e-8:
+        if np.linalg.norm(xi) < 1e-7:
             break
     return T
 
