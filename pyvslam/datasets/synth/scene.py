@@ -73,14 +73,6 @@ class Plane:
         c, u, v = self.corner, self.edge_u, self.edge_v
         return np.array([c, c + u, c + u + v, c + v], dtype=np.float64)
 
-    @property
-    def texture_shape(self) -> tuple[int, int]:
-        """(H, W) texels a non-repeating texture needs to cover the rectangle once."""
-        w, h = self.size_m
-        return max(8, int(np.ceil(h * self.texels_per_m))), max(
-            8, int(np.ceil(w * self.texels_per_m))
-        )
-
 
 @dataclass(frozen=True)
 class Scene:
