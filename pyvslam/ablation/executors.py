@@ -25,6 +25,7 @@ log = logging.getLogger(__name__)
 Payload = dict[str, Any]
 JobFn = Callable[[Payload], dict[str, Any]]
 EXECUTORS = ("process", "serial", "ray")
+STOP_GRACE_S = 3.0  # seconds a stopped worker gets to write its partial run
 RAY_RETRIES = 2  # Ray re-runs a task whose worker died; after that it is a failed run
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
@@ -93,7 +94,16 @@ def _pool_round(payloads: list[Payload], fn: JobFn, jobs: int, broken: list[Payl
                     outcome = crash_outcome(payload, exc)
                 yield payload, outcome
     except BaseException:
+        # Ctrl-C or SIGTERM: stop the running workers too, or they would take queued runs.
+        procs = list((getattr(pool, "_processes", None) or {}).values())  # no public handle
         pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.terminate()  # SIGTERM: pyvslam.run saves the run as partial and stops
+        for proc in procs:
+            # A worker whose run ended takes the next queued run: give it time to save, then end it.
+            proc.join(timeout=STOP_GRACE_S)
+            if proc.is_alive():
+                proc.kill()
         raise
     pool.shutdown(wait=True)
 

@@ -234,20 +234,29 @@ def _run_pending(root: Path, plan: Plan, all_jobs: list[Job],
     """Execute the jobs at ``todo``; each outcome is saved the moment its run ends."""
     from tqdm import tqdm
 
+    from ..api import _sigterm_as_interrupt
+
     payloads = [job_payload(all_jobs[i], plan, root) for i in todo]
     index_of = {p["folder"]: i for p, i in zip(payloads, todo)}
     fn = functools.partial(execute_job, run_fn=run_fn)
     bar = tqdm(total=len(all_jobs), initial=len(all_jobs) - len(todo), disable=not progress,
                unit="run", desc="ablation", dynamic_ncols=True)
-    failed = 0
     try:
-        for payload, outcome in execute(payloads, fn, executor=executor, jobs=jobs,
-                                        address=address):
-            outcome.setdefault("wall_seconds", None)
-            io.write_json(root / payload["folder"] / OUTCOME_FILE, outcome)
-            outcomes[index_of[payload["folder"]]] = outcome
-            failed += outcome["status"] == "failed"
-            bar.set_postfix(failed=failed, refresh=False)
-            bar.update(1)
+        with _sigterm_as_interrupt():  # a SIGTERM stops the ablation the same clean way as Ctrl-C
+            _drain(root, execute(payloads, fn, executor=executor, jobs=jobs, address=address),
+                   outcomes, index_of, bar)
     finally:
         bar.close()
+
+
+def _drain(root: Path, results: Any, outcomes: list[dict[str, Any] | None],
+           index_of: dict[str, int], bar: Any) -> None:
+    """Save each outcome the moment its run ends, and advance the progress bar."""
+    failed = 0
+    for payload, outcome in results:
+        outcome.setdefault("wall_seconds", None)
+        io.write_json(root / payload["folder"] / OUTCOME_FILE, outcome)
+        outcomes[index_of[payload["folder"]]] = outcome
+        failed += outcome["status"] == "failed"
+        bar.set_postfix(failed=failed, refresh=False)
+        bar.update(1)
