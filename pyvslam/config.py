@@ -36,7 +36,7 @@ class InitConfig:
     """Two-view initialization."""
 
     min_matches: int = 100
-    min_parallax_deg: float = 1.0
+    min_parallax_deg: float = 1.5  # 50th-largest parallax; ORB-SLAM uses 1.0 (weak pairs drift)
     min_inliers: int = 80
     min_triangulated: int = 60
     ransac_threshold_px: float = 1.0
