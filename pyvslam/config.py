@@ -84,7 +84,7 @@ class BackendConfig:
     window_size: int = 8
     fixed_keyframes: int = 2
     huber_px: float = 2.0
-    iterations: int = 10
+    iterations: int = 5  # LM converges in fewer on KITTI 07 (same ATE at 5 and 10)
     pixel_sigma: float = 1.0
     gate_px: float = 8.0
     enabled: bool = True
