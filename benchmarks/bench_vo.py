@@ -3,6 +3,7 @@
 Usage:
     python benchmarks/bench_vo.py KITTI/07 [--data-root ../shared/data] [--frames N] [--no-ba]
     python benchmarks/bench_vo.py --synth drive --frames 1000 --rss
+    python benchmarks/bench_vo.py path/to/rendered/synth/folder
 """
 
 from __future__ import annotations
@@ -38,6 +39,10 @@ def open_any(args):
         out = Path(tempfile.mkdtemp(prefix="bench_vo_")) / args.synth
         render(out, preset=args.synth, frames=args.frames or 300, seed=0)
         return TumSequence(out)
+    if Path(args.sequence).is_dir():  # an already rendered synth folder (TUM layout)
+        from pyvslam.datasets.tum import TumSequence
+
+        return TumSequence(Path(args.sequence))
     return open_sequence(args.sequence, data_root=args.data_root)
 
 

@@ -12,6 +12,8 @@ from scipy.spatial import cKDTree
 
 POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
 
+from ._kernels import best_two_of_neighbours  # noqa: E402  (after POPCOUNT, which it takes)
+
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise Hamming distance of (N, 32) uint8 descriptors -> (N,) int32 bits."""
@@ -110,9 +112,13 @@ def search_by_projection(
     k = min(max_candidates, len(kps_uv))
     dist, idx = tree.query(proj_uv, k=k, distance_upper_bound=radius)
     dist, idx = dist.reshape(len(proj_uv), k), idx.reshape(len(proj_uv), k)
-    pi, col = np.nonzero(np.isfinite(dist))
-    return match_candidates(pi.astype(np.int64), idx[pi, col].astype(np.int64), point_desc,
-                            kps_desc, max_hamming, ratio)
+    valid = np.isfinite(dist)
+    best_k, best, second = best_two_of_neighbours(
+        np.where(valid, idx, 0).astype(np.int64), valid, np.ascontiguousarray(point_desc),
+        np.ascontiguousarray(kps_desc), POPCOUNT,
+    )
+    pts = np.flatnonzero((best_k >= 0) & (best <= max_hamming) & (best < ratio * second))
+    return one_to_one(pts, best_k[pts], best[pts].astype(np.float64))
 
 
 def match_candidates(ia: np.ndarray, ib: np.ndarray, desc_a: np.ndarray, desc_b: np.ndarray,
