@@ -215,10 +215,13 @@ class VisualOdometry:
         local = the_map.local_point_ids(self.config.mapping.local_keyframes)
         last = self._last_ids[self._last_ids >= 0]
         local = np.union1d(local, last[the_map.alive[last]])
-        if self._lost == 0:
-            T_pred = self._T_cw_last if self._velocity is None else self._velocity @ self._T_cw_last
-            res = self._tracker.track(the_map, local, uv, kps.descriptors, kps.octaves, T_pred)
-        else:
+        # While lost, the last velocity still says where a moving camera went (a car keeps
+        # driving through a few black frames); PnP against recent keyframes is the fallback.
+        T_pred = self._T_cw_last
+        if self._velocity is not None:
+            T_pred = np.linalg.matrix_power(self._velocity, self._lost + 1) @ self._T_cw_last
+        res = self._tracker.track(the_map, local, uv, kps.descriptors, kps.octaves, T_pred)
+        if res.T_cam_world is None:  # the motion model was wrong (a stop, a frozen frame)
             res = self._tracker.relocalize(the_map, uv, kps.descriptors, kps.octaves,
                                            self.config.tracking.relocalize_keyframes)
         timings["track"] = _ms(t0)
@@ -227,8 +230,11 @@ class VisualOdometry:
         state = TrackState.OK if self._lost == 0 else TrackState.RELOCALIZED
         if self._lost:
             self.counts["relocalizations"] += 1
+        elif res.used_pnp:
+            self._velocity = None  # the motion model failed here: do not extrapolate it
         T_cw = res.T_cam_world
-        self._velocity = orthonormalize(T_cw @ invert(self._T_cw_last)) if self._lost == 0 else None
+        if self._lost == 0:
+            self._velocity = orthonormalize(T_cw @ invert(self._T_cw_last))
         self._T_cw_last, self._last_ids, self._lost = T_cw, res.point_ids, 0
         self._frames_since_kf += 1
         t0 = time.perf_counter()
@@ -266,7 +272,6 @@ class VisualOdometry:
 
     def _mark_lost(self) -> None:
         self._lost += 1
-        self._velocity = None
 
     def _on_lost(self, frame: Frame, kps: Keypoints, uv: np.ndarray, n_matches: int,
                  n_inliers: int) -> _Outcome:

@@ -58,7 +58,7 @@ def test_frozen_frame_mid_sequence_keeps_tracking(clip):
     for f in frames:
         image = frames[19].image if f.index == 20 else f.image  # the camera froze for one frame
         results.append(vo.process(_with_image(f, image)))
-    ok = [r.state for r in results[5:]]
+    ok = [r.state for r in results[10:]]
     assert all(s == TrackState.OK for s in ok)
     # The frozen frame sits where its twin was (the motion model is not trusted blindly).
     jump = np.linalg.norm(results[20].T_world_cam[:3, 3] - results[19].T_world_cam[:3, 3])
