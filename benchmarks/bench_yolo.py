@@ -4,8 +4,10 @@
     python benchmarks/bench_yolo.py --data-root ../shared/data --ate --every 1 3
 
 Speed: milliseconds per KITTI 07 frame (1226 x 370) of ``YoloFilter.keep`` on 2000 keypoints
-(letterbox + network + decode + mask), after 5 warm-up frames; median and 90th percentile.
-ATE: ``pyvslam.run`` on KITTI 07 with the filter, for each ``every``.
+(tiling + letterbox + network + decode + mask), after 5 warm-up frames; median and 90th
+percentile. A model trained on tiles runs once per tile (4 times per KITTI frame); the
+network's own time on one tile is reported too (``tile_median_ms``).
+ATE: ``pyvslam.run`` on KITTI 07 with the filter, for each ``every``, and without a filter.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ import numpy as np
 
 def speed(data_root: str, threads: int, frames: int, every: int) -> dict:
     from pyvslam.datasets import open_sequence
-
     from semantic_filter.yolo_onnx import YoloFilter
 
     seq = open_sequence("KITTI/07", data_root=data_root)
@@ -36,17 +37,33 @@ def speed(data_root: str, threads: int, frames: int, every: int) -> dict:
         if i >= 5:
             times.append(1000 * (time.perf_counter() - t0))
     t = np.asarray(times)
-    return {"frames": len(t), "threads": threads, "every": every,
+    tile = _tile_ms(flt, images[0])
+    return {"frames": len(t), "threads": threads, "every": every, "tiles": flt.detector.info.tiles,
+            "tile_median_ms": tile,
             "median_ms": round(float(np.median(t)), 2), "p90_ms": round(float(np.percentile(t, 90)), 2),
             "mean_ms": round(float(t.mean()), 2)}
 
 
-def ate(data_root: str, every: int) -> dict:
+def _tile_ms(flt, image: np.ndarray, runs: int = 20) -> float:
+    """Median ms of one network run (letterbox + session + decode) on one square tile."""
+    side = min(image.shape)
+    tile = np.ascontiguousarray(image[:side, :side])
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        flt.detector(tile)
+        times.append(1000 * (time.perf_counter() - t0))
+    return round(float(np.median(times[3:])), 2)
+
+
+def ate(data_root: str, every: int | None) -> dict:
+    """ATE of KITTI 07 with the YOLO filter at ``every`` (None: no filter)."""
     import pyvslam
 
-    res = pyvslam.run("KITTI/07", data_root=data_root, filter="yolo",
-                      filter_args={"every": str(every)}, write=False)
-    return {"every": every, "ate_rmse_m": None if res.ate is None else round(res.ate.rmse, 3),
+    flt = "none" if every is None else "yolo"
+    args = {} if every is None else {"every": str(every)}
+    res = pyvslam.run("KITTI/07", data_root=data_root, filter=flt, filter_args=args, write=False)
+    return {"filter": flt, "every": every, "ate_rmse_m": None if res.ate is None else round(res.ate.rmse, 3),
             "counts": res.counts, "seconds": round(res.seconds, 1)}
 
 
@@ -58,6 +75,8 @@ def main() -> None:
     p.add_argument("--every", type=int, nargs="+", default=[1])
     p.add_argument("--ate", action="store_true", help="also run the VO for each --every")
     args = p.parse_args()
+    if args.ate:
+        print(json.dumps(ate(args.data_root, None)))
     for k in args.every:
         print(json.dumps(speed(args.data_root, args.threads, args.frames, k)))
         if args.ate:

@@ -53,12 +53,28 @@ def _dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def _overrides(pairs: list[str]) -> dict:
+    """``["mosaic=0.5", "cache=ram"]`` -> ``{"mosaic": 0.5, "cache": "ram"}`` (YAML scalars)."""
+    import yaml
+
+    from .yolo_train import TrainingError
+
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise TrainingError(f"--set {pair!r}: expected KEY=VALUE such as mosaic=0.5")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
 @_one_line
 def _train(args: argparse.Namespace) -> int:
-    from .yolo_train import format_table, train, ClassMetrics
+    from .yolo_train import ClassMetrics, format_table, train
 
     result = train(args.data, model=args.model, epochs=args.epochs, imgsz=args.imgsz,
-                   device=args.device, out=args.out, batch=args.batch, seed=args.seed)
+                   device=args.device, out=args.out, batch=args.batch, seed=args.seed,
+                   workers=args.workers, **_overrides(args.set))
     print(format_table([ClassMetrics(**r) for r in result["metrics"]]))
     print(f"weights: {result['weights']}")
     return 0
@@ -113,6 +129,9 @@ def register(subparsers) -> None:
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--device", default="cpu", help="cpu or a CUDA index such as 0")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=0, help="dataloader workers")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any other ultralytics train argument (time=1.4, close_mosaic=5 ...)")
     p.add_argument("--out", default="results/yolo_train", help="run folder")
     p.set_defaults(func=_train)
 

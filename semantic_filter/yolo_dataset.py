@@ -38,7 +38,7 @@ class DatasetBuildError(ValueError):
     """A YOLO dataset cannot be built: a bad option, or an output folder that is not empty."""
 
 
-def class_count(l: int, grouping: str) -> int:  # noqa: E741 (the paper's name)
+def class_count(l: int, grouping: str) -> int:
     """Number of YOLO classes: C = (l - 1) / (sqrt(l) - 1) + 1 for eq11 (6 at l = 16), l for raw."""
     if grouping not in GROUPINGS:
         raise DatasetBuildError(f"grouping {grouping!r}: expected one of {GROUPINGS}")
@@ -48,7 +48,7 @@ def class_count(l: int, grouping: str) -> int:  # noqa: E741 (the paper's name)
     return (l - 1) // (side - 1) + 1 if grouping == "eq11" else l
 
 
-def class_names(l: int, grouping: str) -> dict[int, str]:  # noqa: E741
+def class_names(l: int, grouping: str) -> dict[int, str]:
     """YOLO id -> name: ``class1``.. for eq11 (the paper's numbering), ``ggcm1``.. for raw."""
     prefix = "class" if grouping == "eq11" else "ggcm"
     return {i: f"{prefix}{i + 1}" for i in range(class_count(l, grouping))}
@@ -285,7 +285,7 @@ def _collect(frames, collect, **params):
 def build_dataset(
     sources: Sequence[tuple[str, Iterable[tuple[int, np.ndarray]]]],
     out: str | Path,
-    l: int = 16,  # noqa: E741
+    l: int = 16,
     th: float = 0.25,
     n: int = 33,
     every: int = 1,

@@ -25,9 +25,9 @@ import numpy as np
 
 # onnxruntime phones home unless told not to, and must be told before it is first imported.
 os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
-import onnxruntime as ort  # noqa: E402
+import onnxruntime as ort
 
-from .yolo_dataset import square_tiles  # noqa: E402  (the training set's tiling)
+from .yolo_dataset import square_tiles  # the training set's tiling, to cut frames the same way
 
 log = logging.getLogger(__name__)
 

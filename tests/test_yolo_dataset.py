@@ -109,7 +109,6 @@ def test_build_dataset_writes_yolo_layout(tmp_path):
 def test_export_from_a_real_clip(shared_data, tmp_path):
     """KITTI 06 frames 0-9 through the real patch collector: every box inside, ids in range."""
     from pyvslam.datasets import open_sequence
-
     from semantic_filter.yolo_dataset import build_dataset
 
     seq = open_sequence("KITTI/06", data_root=shared_data)
@@ -204,3 +203,13 @@ def test_build_dataset_tiles_and_max_iou(tmp_path):
     assert np.allclose(labels["A_000000_t1"][0, 1:] * 48, [40 - 26, 30, 10, 10], atol=1e-4)
     doc = yaml.safe_load((tmp_path / "ds" / "data.yaml").read_text())
     assert doc["tiles"] == "short_side" and doc["max_iou"] == 0.1
+
+
+def test_train_cli_overrides_are_yaml_scalars():
+    from semantic_filter.yolo_cli import _overrides
+    from semantic_filter.yolo_train import TrainingError
+
+    got = _overrides(["time=1.4", "cache=ram", "close_mosaic=5", "hsv_s=0.0", "rect=false"])
+    assert got == {"time": 1.4, "cache": "ram", "close_mosaic": 5, "hsv_s": 0.0, "rect": False}
+    with pytest.raises(TrainingError, match="expected KEY=VALUE"):
+        _overrides(["mosaic"])
