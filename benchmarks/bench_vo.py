@@ -49,7 +49,9 @@ def open_any(args):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("sequence", nargs="?", default="KITTI/07")
-    ap.add_argument("--data-root", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
+    ap.add_argument(
+        "--data-root", default=str(Path(__file__).resolve().parents[2] / "shared" / "data")
+    )
     ap.add_argument("--synth", default=None, help="a synth preset instead of a sequence")
     ap.add_argument("--frames", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
@@ -82,12 +84,17 @@ def main() -> None:
 def report(seq, vo, results, wall, t_read, n) -> None:
     traj = vo.trajectory()
     init = next((r.index for r in results if r.state != TrackState.NOT_INITIALIZED), None)
-    print(f"frames {n}, posed {len(traj)} ({100 * len(traj) / n:.1f}%), init frame {init}, "
-          f"keyframes {len(vo.keyframe_trajectory())}, breaks {len(vo.breaks)}")
+    print(
+        f"frames {n}, posed {len(traj)} ({100 * len(traj) / n:.1f}%), init frame {init}, "
+        f"keyframes {len(vo.keyframe_trajectory())}, breaks {len(vo.breaks)}"
+    )
     print("states", {k: v for k, v in vo.counts.items() if v})
     ms = {s: np.mean([r.timings_ms[s] for r in results]) for s in STAGES}
-    print("mean ms per frame: " + ", ".join(f"{s} {v:.1f}" for s, v in ms.items())
-          + f", read {1000 * t_read / n:.1f}")
+    print(
+        "mean ms per frame: "
+        + ", ".join(f"{s} {v:.1f}" for s, v in ms.items())
+        + f", read {1000 * t_read / n:.1f}"
+    )
     print(f"wall {wall:.2f} s, {n / wall:.1f} frames/s (including image reading)")
     if seq.ground_truth is not None and len(traj) > 2:
         from pyvslam.evaluation import evaluate

@@ -24,7 +24,12 @@ from .frontend.initializer import TwoViewResult, initialize_two_view
 from .frontend.matching import match_brute_force
 from .frontend.pose import orthonormalize
 from .frontend.tracker import Tracker
-from .mapping.keyframes import cull_recent_points, need_keyframe, reference_tracked
+from .mapping.keyframes import (
+    cull_recent_points,
+    need_keyframe,
+    reference_tracked,
+    triangulation_partners,
+)
 from .mapping.map import Keyframe, Map, invert
 from .mapping.triangulation import triangulate_pair
 from .types import Frame, Keypoints, TrackState, Trajectory
@@ -81,16 +86,26 @@ class VisualOdometry:
         seed: seeds every random choice (OpenCV RANSAC), so a run is repeatable bit for bit.
     """
 
-    def __init__(self, camera: Camera, config: VOConfig | None = None,
-                 keypoint_filter: KeypointFilter | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        camera: Camera,
+        config: VOConfig | None = None,
+        keypoint_filter: KeypointFilter | None = None,
+        seed: int = 0,
+    ) -> None:
         self.camera = camera
         self.config = config or VOConfig()
         self.keypoint_filter = keypoint_filter
         self.seed = seed
         self.K = camera.K
         self._extractor = OrbExtractor(self.config.features)
-        self._tracker = Tracker(self.config.tracking, self.K, (camera.width, camera.height),
-                                self.config.features.scale_factor, seed)
+        self._tracker = Tracker(
+            self.config.tracking,
+            self.K,
+            (camera.width, camera.height),
+            self.config.features.scale_factor,
+            seed,
+        )
         self.map: Map | None = None
         self.breaks: list[dict] = []
         self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
@@ -130,17 +145,28 @@ class VisualOdometry:
             out = self._track(frame, kps, uv, timings)
         self.counts[out.state.name] += 1
         return FrameResult(
-            index=frame.index, timestamp=frame.timestamp, state=out.state,
-            T_world_cam=out.T_world_cam, n_keypoints=n_detected, n_kept=len(kps),
-            n_matches=out.n_matches, n_inliers=out.n_inliers,
+            index=frame.index,
+            timestamp=frame.timestamp,
+            state=out.state,
+            T_world_cam=out.T_world_cam,
+            n_keypoints=n_detected,
+            n_kept=len(kps),
+            n_matches=out.n_matches,
+            n_inliers=out.n_inliers,
             n_map_points=self.map.n_points if self.map is not None else 0,
-            is_keyframe=out.is_keyframe, timings_ms=timings, filter_stats=stats,
+            is_keyframe=out.is_keyframe,
+            timings_ms=timings,
+            filter_stats=stats,
         )
 
     def _detect(self, image: np.ndarray) -> Keypoints:
         mask = None
         flt = self.keypoint_filter
-        if flt is not None and self.config.features.use_detection_mask and hasattr(flt, "detection_mask"):
+        if (
+            flt is not None
+            and self.config.features.use_detection_mask
+            and hasattr(flt, "detection_mask")
+        ):
             mask = validate_detection_mask(flt, flt.detection_mask(image), image.shape)
         if image.std() < 1.0:  # blank frame: nothing to detect, and ORB would only find noise
             return Keypoints.empty()
@@ -162,25 +188,50 @@ class VisualOdometry:
         if ref is None or frame.index - ref.index > cfg.max_frames_apart:
             self._pending = _Pending(frame.index, frame.timestamp, kps, uv)
             return _Outcome(state)
-        pairs = match_brute_force(ref.keypoints.descriptors, kps.descriptors, ratio=cfg.match_ratio,
-                                  max_hamming=self.config.tracking.max_hamming)
+        pairs = match_brute_force(
+            ref.keypoints.descriptors,
+            kps.descriptors,
+            ratio=cfg.match_ratio,
+            max_hamming=self.config.tracking.max_hamming,
+        )
         if len(pairs) < cfg.min_matches:
             self._pending = _Pending(frame.index, frame.timestamp, kps, uv)
             return _Outcome(state, n_matches=len(pairs))
         res = initialize_two_view(ref.uv[pairs[:, 0]], uv[pairs[:, 1]], self.K, cfg, self.seed)
         if not isinstance(res, TwoViewResult):
-            log.debug("frame %d: initialization with frame %d rejected: %s", frame.index,
-                      ref.index, res.reason)
+            log.debug(
+                "frame %d: initialization with frame %d rejected: %s",
+                frame.index,
+                ref.index,
+                res.reason,
+            )
             return _Outcome(state, n_matches=len(pairs))
         T_wc = self._build_map(ref, frame, kps, uv, pairs[res.match_index], res)
         first = not self.breaks
-        log.info("initialized (%s) on frames %d and %d with %d points", res.model, ref.index,
-                 frame.index, self.map.n_points)
-        return _Outcome(TrackState.OK if first else TrackState.REINITIALIZED, T_wc,
-                        len(pairs), len(res.match_index), True)
+        log.info(
+            "initialized (%s) on frames %d and %d with %d points",
+            res.model,
+            ref.index,
+            frame.index,
+            self.map.n_points,
+        )
+        return _Outcome(
+            TrackState.OK if first else TrackState.REINITIALIZED,
+            T_wc,
+            len(pairs),
+            len(res.match_index),
+            True,
+        )
 
-    def _build_map(self, ref: _Pending, frame: Frame, kps: Keypoints, uv: np.ndarray,
-                   pairs: np.ndarray, res: TwoViewResult) -> np.ndarray:
+    def _build_map(
+        self,
+        ref: _Pending,
+        frame: Frame,
+        kps: Keypoints,
+        uv: np.ndarray,
+        pairs: np.ndarray,
+        res: TwoViewResult,
+    ) -> np.ndarray:
         """Start a map from an accepted two-view result; returns the second view's T_world_cam."""
         scale = 1.0 / np.median(res.points_cam1[:, 2])  # median depth 1 in a fresh map
         anchor = self._anchor if self._anchor is not None else np.eye(4)
@@ -194,11 +245,13 @@ class VisualOdometry:
         pid2 = np.full(len(kps), -1, np.int64)
         pid2[pairs[:, 1]] = ids
         kf1 = the_map.add_keyframe(ref.index, ref.timestamp, anchor, ref.keypoints, ref.uv, pid1)
-        kf2 = the_map.add_keyframe(frame.index, frame.timestamp, anchor @ invert(T_c2c1), kps, uv,
-                                   pid2)
+        kf2 = the_map.add_keyframe(
+            frame.index, frame.timestamp, anchor @ invert(T_c2c1), kps, uv, pid2
+        )
         if self.config.backend.enabled:
-            local_bundle_adjustment(the_map, self.K, self.config.backend,
-                                    self.config.features.scale_factor, n_fixed=1)
+            local_bundle_adjustment(
+                the_map, self.K, self.config.backend, self.config.features.scale_factor, n_fixed=1
+            )
         self._keyframes += [kf1, kf2]
         self._records += [(ref.timestamp, kf1, np.eye(4)), (frame.timestamp, kf2, np.eye(4))]
         gap = max(frame.index - ref.index, 1)
@@ -222,8 +275,9 @@ class VisualOdometry:
             T_pred = np.linalg.matrix_power(self._velocity, self._lost + 1) @ self._T_cw_last
         res = self._tracker.track(the_map, local, uv, kps.descriptors, kps.octaves, T_pred)
         if res.T_cam_world is None:  # the motion model was wrong (a stop, a frozen frame)
-            res = self._tracker.relocalize(the_map, uv, kps.descriptors, kps.octaves,
-                                           self.config.tracking.relocalize_keyframes)
+            res = self._tracker.relocalize(
+                the_map, uv, kps.descriptors, kps.octaves, self.config.tracking.relocalize_keyframes
+            )
         timings["track"] = _ms(t0)
         if res.T_cam_world is None:
             return self._on_lost(frame, kps, uv, res.n_matches, res.n_inliers)
@@ -239,8 +293,12 @@ class VisualOdometry:
         self._frames_since_kf += 1
         t0 = time.perf_counter()
         min_obs = self.config.mapping.keyframe_ref_min_obs if len(the_map.keyframes) > 2 else 2
-        is_kf = need_keyframe(res.n_inliers, reference_tracked(the_map, self._ref_kf, min_obs),
-                              self._frames_since_kf, self.config.mapping)
+        is_kf = need_keyframe(
+            res.n_inliers,
+            reference_tracked(the_map, self._ref_kf, min_obs),
+            self._frames_since_kf,
+            self.config.mapping,
+        )
         T_wc = invert(T_cw)
         if is_kf:
             kf = self._insert_keyframe(frame, kps, uv, T_wc, res.point_ids, timings)
@@ -250,18 +308,26 @@ class VisualOdometry:
         timings["map"] = _ms(t0) - timings["ba"]
         return _Outcome(state, T_wc, res.n_matches, res.n_inliers, is_kf)
 
-    def _insert_keyframe(self, frame: Frame, kps: Keypoints, uv: np.ndarray, T_wc: np.ndarray,
-                         point_ids: np.ndarray, timings: dict) -> Keyframe:
+    def _insert_keyframe(
+        self,
+        frame: Frame,
+        kps: Keypoints,
+        uv: np.ndarray,
+        T_wc: np.ndarray,
+        point_ids: np.ndarray,
+        timings: dict,
+    ) -> Keyframe:
         cfg = self.config.mapping
         the_map = self.map
         kf = the_map.add_keyframe(frame.index, frame.timestamp, T_wc, kps, uv, point_ids)
-        for other in _triangulation_partners(the_map, cfg.triangulation_neighbours):
+        for other in triangulation_partners(the_map, cfg.triangulation_neighbours):
             triangulate_pair(the_map, kf, other, self.K, cfg, self.config.features.scale_factor)
         cull_recent_points(the_map, kf.id, cfg)
         if self.config.backend.enabled:
             t0 = time.perf_counter()
-            local_bundle_adjustment(the_map, self.K, self.config.backend,
-                                    self.config.features.scale_factor)
+            local_bundle_adjustment(
+                the_map, self.K, self.config.backend, self.config.features.scale_factor
+            )
             timings["ba"] = _ms(t0)
             self._T_cw_last = kf.T_cam_world
         the_map.release_old_keyframes(cfg.keep_keyframes)
@@ -273,13 +339,18 @@ class VisualOdometry:
     def _mark_lost(self) -> None:
         self._lost += 1
 
-    def _on_lost(self, frame: Frame, kps: Keypoints, uv: np.ndarray, n_matches: int,
-                 n_inliers: int) -> _Outcome:
+    def _on_lost(
+        self, frame: Frame, kps: Keypoints, uv: np.ndarray, n_matches: int, n_inliers: int
+    ) -> _Outcome:
         self._mark_lost()
         if self._lost > self.config.tracking.lost_frames_before_reinit:
-            self.breaks.append({"frame": frame.index, "reason": f"lost for {self._lost - 1} frames"})
+            self.breaks.append(
+                {"frame": frame.index, "reason": f"lost for {self._lost - 1} frames"}
+            )
             self.counts["reinitializations"] += 1
-            log.info("frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1)
+            log.info(
+                "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
+            )
             self._anchor = invert(self._T_cw_last)
             self.map, self._pending, self._lost = None, None, 0
             self._initialize(frame, kps, uv)
@@ -300,21 +371,15 @@ class VisualOdometry:
         kfs = sorted(self._keyframes, key=lambda kf: kf.timestamp)
         if not kfs:
             return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
-        return Trajectory(np.array([kf.timestamp for kf in kfs]),
-                          np.stack([kf.T_world_cam for kf in kfs]))
+        return Trajectory(
+            np.array([kf.timestamp for kf in kfs]), np.stack([kf.T_world_cam for kf in kfs])
+        )
 
     def map_points(self) -> np.ndarray:
         """(N, 3) float64 world points of the current map."""
         if self.map is None:
             return np.zeros((0, 3))
         return self.map.xyz[self.map.point_ids()].copy()
-
-
-def _triangulation_partners(the_map: Map, n: int) -> list[Keyframe]:
-    """Up to ``n`` earlier keyframes at growing distances back (1, 2, 4, 8, ...): the near ones
-    share most points, the far ones give the parallax that forward motion lacks."""
-    kfs = the_map.recent_keyframes(2 ** (n - 1) + 1)[:-1]
-    return [kfs[-(2**k)] for k in range(n) if 2**k <= len(kfs)]
 
 
 def _ms(t0: float) -> float:

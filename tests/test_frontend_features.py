@@ -56,11 +56,17 @@ def test_extractor_spreads_features_more_evenly_than_plain_orb():
 
 
 def test_grid_bounds_keypoints_per_cell_on_a_real_frame(shared_data):
-    img = cv2.imread(str(shared_data / "KITTI/sequences/07/image_0/000000.png"), cv2.IMREAD_GRAYSCALE)
+    img = cv2.imread(
+        str(shared_data / "KITTI/sequences/07/image_0/000000.png"), cv2.IMREAD_GRAYSCALE
+    )
     cfg = FeatureConfig()
     kps = OrbExtractor(cfg).detect(img)
-    plain = cv2.ORB_create(nfeatures=cfg.n_features, scaleFactor=cfg.scale_factor,
-                           nlevels=cfg.n_levels, edgeThreshold=cfg.edge_threshold).detect(img)
+    plain = cv2.ORB_create(
+        nfeatures=cfg.n_features,
+        scaleFactor=cfg.scale_factor,
+        nlevels=cfg.n_levels,
+        edgeThreshold=cfg.edge_threshold,
+    ).detect(img)
     cols = int(np.ceil(img.shape[1] / cfg.grid_cell_px))
     ours = _per_cell(kps.points_xy, cfg.grid_cell_px, cols)
     theirs = _per_cell(np.array([k.pt for k in plain]), cfg.grid_cell_px, cols)

@@ -51,7 +51,9 @@ def test_projection_search_is_one_to_one():
     pdesc = np.zeros((2, 32), np.uint8)
     pdesc[0, :2] = 255  # 16 bits away
     pdesc[1, 0] = 1  # 1 bit away
-    pairs = search_by_projection(np.array([[50.0, 50.0], [51.0, 50.0]]), pdesc, 5.0, kps_uv, kdesc, 64, 0.9)
+    pairs = search_by_projection(
+        np.array([[50.0, 50.0], [51.0, 50.0]]), pdesc, 5.0, kps_uv, kdesc, 64, 0.9
+    )
     assert pairs.tolist() == [[1, 0]]
 
 

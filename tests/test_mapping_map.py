@@ -16,8 +16,14 @@ K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
 
 def _kps(uv: np.ndarray, desc: np.ndarray) -> Keypoints:
     n = len(uv)
-    return Keypoints(uv.astype(np.float32), np.full(n, 31, np.float32), np.zeros(n, np.int32),
-                     np.zeros(n, np.float32), np.ones(n, np.float32), desc)
+    return Keypoints(
+        uv.astype(np.float32),
+        np.full(n, 31, np.float32),
+        np.zeros(n, np.int32),
+        np.zeros(n, np.float32),
+        np.ones(n, np.float32),
+        desc,
+    )
 
 
 def _keyframe(the_map, index, T_wc, uv, desc, point_ids=None):
@@ -73,8 +79,12 @@ def test_triangulation_recovers_points_seen_by_two_keyframes():
 
 
 def test_keyframe_rules():
-    cfg = MappingConfig(keyframe_min_frames=1, keyframe_max_frames=10, keyframe_tracked_ratio=0.8,
-                        keyframe_min_inliers=60)
+    cfg = MappingConfig(
+        keyframe_min_frames=1,
+        keyframe_max_frames=10,
+        keyframe_tracked_ratio=0.8,
+        keyframe_min_inliers=60,
+    )
     assert not need_keyframe(500, 550, 3, cfg)
     assert need_keyframe(400, 550, 3, cfg)  # tracked fewer than 80% of the reference's points
     assert need_keyframe(500, 550, 10, cfg)  # too long since the last one

@@ -59,7 +59,7 @@ def test_kitti07_ate_below_one_metre(kitti07):
 
 
 def test_kitti07_counts_match_the_states(kitti07):
-    seq, vo, results = kitti07
+    _seq, vo, results = kitti07
     for state in TrackState:
         assert vo.counts[state.name] == sum(r.state == state for r in results)
     # Each initialization also makes its first view a keyframe, after that frame's result.
@@ -76,7 +76,7 @@ def test_kitti07_map_is_bounded_by_the_keyframes_kept(kitti07):
 
 
 def test_kitti06_tracks_every_frame_after_initialization(kitti06):
-    seq, vo, results = kitti06
+    _seq, vo, results = kitti06
     first = next(i for i, r in enumerate(results) if r.state != TrackState.NOT_INITIALIZED)
     assert all(r.state == TrackState.OK for r in results[first:])
     assert not vo.breaks

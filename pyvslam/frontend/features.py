@@ -60,15 +60,18 @@ class OrbExtractor:
         pts = cv2.KeyPoint_convert(kps).reshape(-1, 2) if kps else np.zeros((0, 2), np.float32)
         # Cells the strong threshold left empty get a second pass at the low threshold, as
         # ORB-SLAM does per cell: faint texture (road, walls) then gets its share too.
-        empty = self._empty_cells_mask(pts, image.shape, mask) if self.config.fill_empty_cells else None
+        empty = (
+            self._empty_cells_mask(pts, image.shape, mask) if self.config.fill_empty_cells else None
+        )
         if empty is not None:
             kps += list(self._orb_low.detect(image, empty))
             pts = cv2.KeyPoint_convert(kps).reshape(-1, 2) if kps else pts
         if len(kps) == 0:
             return Keypoints.empty()
         responses = np.array([k.response for k in kps], np.float32)
-        keep = spread_over_grid(pts, responses, image.shape, self.config.grid_cell_px,
-                                self.config.n_features)
+        keep = spread_over_grid(
+            pts, responses, image.shape, self.config.grid_cell_px, self.config.n_features
+        )
         # Describing only the kept ones halves the cost; ORB drops none of them (the detector
         # already kept clear of the border), but we re-read the list it returns to be sure.
         kps, desc = self._orb.compute(image, [kps[i] for i in keep])
@@ -76,9 +79,9 @@ class OrbExtractor:
             return Keypoints.empty()
         return _to_keypoints(kps, desc)
 
-
-    def _empty_cells_mask(self, pts: np.ndarray, shape: tuple[int, ...],
-                          mask: np.ndarray | None) -> np.ndarray | None:
+    def _empty_cells_mask(
+        self, pts: np.ndarray, shape: tuple[int, ...], mask: np.ndarray | None
+    ) -> np.ndarray | None:
         """(H, W) uint8 mask of the grid cells holding no keypoint, or None if there are none."""
         cell = self.config.grid_cell_px
         h, w = shape[:2]

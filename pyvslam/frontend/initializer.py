@@ -101,7 +101,9 @@ def score_homography(H: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, sigma: flo
     e12 = _transfer_error(H, uv1, uv2) * inv_s2
     e21 = _transfer_error(H_inv, uv2, uv1) * inv_s2
     ok = (e12 < CHI2_2DOF) & (e21 < CHI2_2DOF)
-    score = np.where(e12 < CHI2_2DOF, CHI2_2DOF - e12, 0) + np.where(e21 < CHI2_2DOF, CHI2_2DOF - e21, 0)
+    score = np.where(e12 < CHI2_2DOF, CHI2_2DOF - e12, 0) + np.where(
+        e21 < CHI2_2DOF, CHI2_2DOF - e21, 0
+    )
     return float(score[ok].sum()), ok
 
 
@@ -111,7 +113,9 @@ def score_fundamental(F: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, sigma: fl
     e2 = _epipolar_error(F, uv1, uv2) * inv_s2
     e1 = _epipolar_error(F.T, uv2, uv1) * inv_s2
     ok = (e2 < CHI2_1DOF) & (e1 < CHI2_1DOF)
-    score = np.where(e2 < CHI2_1DOF, CHI2_2DOF - e2, 0) + np.where(e1 < CHI2_1DOF, CHI2_2DOF - e1, 0)
+    score = np.where(e2 < CHI2_1DOF, CHI2_2DOF - e2, 0) + np.where(
+        e1 < CHI2_1DOF, CHI2_2DOF - e1, 0
+    )
     return float(score[ok].sum()), ok
 
 
@@ -142,9 +146,7 @@ def _poses_from_essential(E: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(R1, t), (R1, -t), (R2, t), (R2, -t)]
 
 
-def triangulate(
-    P1: np.ndarray, P2: np.ndarray, uv1: np.ndarray, uv2: np.ndarray
-) -> np.ndarray:
+def triangulate(P1: np.ndarray, P2: np.ndarray, uv1: np.ndarray, uv2: np.ndarray) -> np.ndarray:
     """(M, 3) points in the frame where P1 = K [R1|t1] and P2 = K [R2|t2] are expressed."""
     X = cv2.triangulatePoints(P1, P2, uv1.T.astype(np.float64), uv2.T.astype(np.float64))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -198,7 +200,9 @@ def _best_pose(candidates, uv1, uv2, K, inliers, config: InitConfig, model: str,
     if n_second > 0.75 * n_best:
         return TwoViewRejection(f"ambiguous {model} pose ({n_best} vs {n_second} points)", parallax)
     if parallax < config.min_parallax_deg:
-        return TwoViewRejection(f"parallax {parallax:.2f} deg < {config.min_parallax_deg}", parallax)
+        return TwoViewRejection(
+            f"parallax {parallax:.2f} deg < {config.min_parallax_deg}", parallax
+        )
     keep = good & (cos_par < 0.99998)
     idx = np.flatnonzero(keep)
     log.debug("init %s: %d points, parallax %.2f deg, ratio %.2f", model, len(idx), parallax, ratio)

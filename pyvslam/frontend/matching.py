@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+POPCOUNT = np.array([(i).bit_count() for i in range(256)], dtype=np.uint8)
 
-from ._kernels import best_two_of_neighbours  # noqa: E402  (after POPCOUNT, which it takes)
+from ._kernels import best_two_of_neighbours
 
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -41,8 +41,10 @@ def match_brute_force(
     if len(desc_a) < 2 or len(desc_b) < 2:
         return np.zeros((0, 2), np.int64)
     bf = cv2.BFMatcher(cv2.NORM_HAMMING)
-    knn = bf.knnMatch(desc_a, desc_b, k=2, mask=mask) if mask is not None else bf.knnMatch(
-        desc_a, desc_b, k=2
+    knn = (
+        bf.knnMatch(desc_a, desc_b, k=2, mask=mask)
+        if mask is not None
+        else bf.knnMatch(desc_a, desc_b, k=2)
     )
     rows = []
     for m in knn:
@@ -114,15 +116,24 @@ def search_by_projection(
     dist, idx = dist.reshape(len(proj_uv), k), idx.reshape(len(proj_uv), k)
     valid = np.isfinite(dist)
     best_k, best, second = best_two_of_neighbours(
-        np.where(valid, idx, 0).astype(np.int64), valid, np.ascontiguousarray(point_desc),
-        np.ascontiguousarray(kps_desc), POPCOUNT,
+        np.where(valid, idx, 0).astype(np.int64),
+        valid,
+        np.ascontiguousarray(point_desc),
+        np.ascontiguousarray(kps_desc),
+        POPCOUNT,
     )
     pts = np.flatnonzero((best_k >= 0) & (best <= max_hamming) & (best < ratio * second))
     return one_to_one(pts, best_k[pts], best[pts].astype(np.float64))
 
 
-def match_candidates(ia: np.ndarray, ib: np.ndarray, desc_a: np.ndarray, desc_b: np.ndarray,
-                     max_hamming: int, ratio: float) -> np.ndarray:
+def match_candidates(
+    ia: np.ndarray,
+    ib: np.ndarray,
+    desc_a: np.ndarray,
+    desc_b: np.ndarray,
+    max_hamming: int,
+    ratio: float,
+) -> np.ndarray:
     """Best match of each a among its candidate pairs (ia[k], ib[k]), ratio-tested, one-to-one.
 
     Args:

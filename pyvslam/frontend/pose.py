@@ -13,7 +13,9 @@ import numpy as np
 CHI2_2DOF = 5.991
 
 
-def project(T_cam_world: np.ndarray, xyz: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project(
+    T_cam_world: np.ndarray, xyz: np.ndarray, K: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """World points (P, 3) -> (pixels (P, 2), depth (P,)) in a pinhole camera (no distortion)."""
     pc = xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
     z = pc[:, 2]
@@ -40,8 +42,15 @@ def _so3_exp(w: np.ndarray) -> np.ndarray:
     return R
 
 
-def _gauss_newton(T: np.ndarray, X: np.ndarray, uv: np.ndarray, inv_sigma2: np.ndarray,
-                  K: np.ndarray, huber: bool, iterations: int) -> np.ndarray:
+def _gauss_newton(
+    T: np.ndarray,
+    X: np.ndarray,
+    uv: np.ndarray,
+    inv_sigma2: np.ndarray,
+    K: np.ndarray,
+    huber: bool,
+    iterations: int,
+) -> np.ndarray:
     fx, fy = K[0, 0], K[1, 1]
     delta = np.sqrt(CHI2_2DOF)
     T = T.copy()
@@ -81,8 +90,15 @@ def _gauss_newton(T: np.ndarray, X: np.ndarray, uv: np.ndarray, inv_sigma2: np.n
     return T
 
 
-def refine_pose(T_cam_world: np.ndarray, X: np.ndarray, uv: np.ndarray, sigma: np.ndarray,
-                K: np.ndarray, rounds: int = 4, iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+def refine_pose(
+    T_cam_world: np.ndarray,
+    X: np.ndarray,
+    uv: np.ndarray,
+    sigma: np.ndarray,
+    K: np.ndarray,
+    rounds: int = 4,
+    iterations: int = 10,
+) -> tuple[np.ndarray, np.ndarray]:
     """Motion-only bundle adjustment.
 
     Args:
@@ -98,8 +114,9 @@ def refine_pose(T_cam_world: np.ndarray, X: np.ndarray, uv: np.ndarray, sigma: n
     for k in range(rounds):
         if inlier.sum() < 6:
             break
-        T = _gauss_newton(T, X[inlier], uv[inlier], inv_s2[inlier], K, huber=k < rounds - 1,
-                          iterations=iterations)
+        T = _gauss_newton(
+            T, X[inlier], uv[inlier], inv_s2[inlier], K, huber=k < rounds - 1, iterations=iterations
+        )
         p, z = project(T, X, K)
         chi2 = np.sum((p - uv) ** 2, axis=1) * inv_s2
         inlier = (z > 0) & (chi2 < CHI2_2DOF)
@@ -107,16 +124,28 @@ def refine_pose(T_cam_world: np.ndarray, X: np.ndarray, uv: np.ndarray, sigma: n
     return orthonormalize(T), inlier
 
 
-def pnp_ransac(X: np.ndarray, uv: np.ndarray, K: np.ndarray, threshold_px: float, seed: int,
-               iterations: int = 200) -> tuple[np.ndarray | None, np.ndarray]:
+def pnp_ransac(
+    X: np.ndarray,
+    uv: np.ndarray,
+    K: np.ndarray,
+    threshold_px: float,
+    seed: int,
+    iterations: int = 200,
+) -> tuple[np.ndarray | None, np.ndarray]:
     """Pose from scratch with RANSAC (AP3P). Returns (T_cam_world or None, inlier (M,) bool)."""
     inlier = np.zeros(len(X), bool)
     if len(X) < 6:
         return None, inlier
     cv2.setRNGSeed(seed)
     ok, rvec, tvec, idx = cv2.solvePnPRansac(
-        X.astype(np.float64), uv.astype(np.float64), K, None, iterationsCount=iterations,
-        reprojectionError=threshold_px, confidence=0.999, flags=cv2.SOLVEPNP_AP3P,
+        X.astype(np.float64),
+        uv.astype(np.float64),
+        K,
+        None,
+        iterationsCount=iterations,
+        reprojectionError=threshold_px,
+        confidence=0.999,
+        flags=cv2.SOLVEPNP_AP3P,
     )
     if not ok or idx is None:
         return None, inlier

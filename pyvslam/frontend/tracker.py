@@ -49,16 +49,29 @@ class Tracker:
         seed: RNG seed of the PnP RANSAC.
     """
 
-    def __init__(self, config: TrackingConfig, K: np.ndarray, size: tuple[int, int],
-                 scale_factor: float, seed: int = 0) -> None:
+    def __init__(
+        self,
+        config: TrackingConfig,
+        K: np.ndarray,
+        size: tuple[int, int],
+        scale_factor: float,
+        seed: int = 0,
+    ) -> None:
         self.config = config
         self.K = K
         self.size = size
         self.scale_factor = scale_factor
         self.seed = seed
 
-    def track(self, the_map: Map, local_ids: np.ndarray, uv: np.ndarray, desc: np.ndarray,
-              octaves: np.ndarray, T_pred: np.ndarray | None) -> TrackResult:
+    def track(
+        self,
+        the_map: Map,
+        local_ids: np.ndarray,
+        uv: np.ndarray,
+        desc: np.ndarray,
+        octaves: np.ndarray,
+        T_pred: np.ndarray | None,
+    ) -> TrackResult:
         """Pose of a frame whose keypoints are ``uv`` (N, 2) undistorted, ``desc`` (N, 32).
 
         Args:
@@ -75,19 +88,10 @@ class Tracker:
         sigma = level_sigma(octaves, self.scale_factor)
         tree = cKDTree(uv)
         xyz, pdesc = the_map.xyz[local_ids], the_map.desc[local_ids]
-        pairs, used_pnp, T = np.zeros((0, 2), np.int64), False, T_pred
-        if T_pred is not None:
-            for radius in (cfg.search_radius_px, 2.5 * cfg.search_radius_px):
-                pairs = self._search(T_pred, xyz, pdesc, uv, desc, tree, radius)
-                if len(pairs) >= 2 * cfg.min_inliers:
-                    break
+        T, pairs, used_pnp = self._first_matches(T_pred, xyz, pdesc, uv, desc, tree)
         n_matches = len(pairs)
-        if len(pairs) < cfg.min_inliers:
-            used_pnp = True
-            T, pairs = self._pnp(xyz, pdesc, uv, desc)
-            n_matches = len(pairs)
-            if T is None:
-                return TrackResult(None, none.point_ids, n_matches, 0, True)
+        if T is None:
+            return TrackResult(None, none.point_ids, n_matches, 0, True)
         T, inl = refine_pose(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]], self.K)
         if inl.sum() < cfg.min_inliers:
             return TrackResult(None, none.point_ids, n_matches, int(inl.sum()), used_pnp)
@@ -104,6 +108,20 @@ class Tracker:
         point_ids[pairs[inl, 1]] = local_ids[pairs[inl, 0]]
         return TrackResult(T, point_ids, n_matches, n_inl, used_pnp)
 
+    def _first_matches(self, T_pred, xyz, pdesc, uv, desc, tree):
+        """(T, pairs, used_pnp): search around the prediction (widening once), else PnP."""
+        cfg = self.config
+        pairs = np.zeros((0, 2), np.int64)
+        if T_pred is not None:
+            for radius in (cfg.search_radius_px, 2.5 * cfg.search_radius_px):
+                pairs = self._search(T_pred, xyz, pdesc, uv, desc, tree, radius)
+                if len(pairs) >= 2 * cfg.min_inliers:
+                    break
+        if len(pairs) >= cfg.min_inliers:
+            return T_pred, pairs, False
+        T, pairs = self._pnp(xyz, pdesc, uv, desc)
+        return T, pairs, True
+
     def _in_view(self, T: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         proj, z = project(T, xyz, self.K)
         w, h = self.size
@@ -113,8 +131,16 @@ class Tracker:
     def _search(self, T, xyz, pdesc, uv, desc, tree, radius) -> np.ndarray:
         proj, ok = self._in_view(T, xyz)
         idx = np.flatnonzero(ok)
-        pairs = search_by_projection(proj[idx], pdesc[idx], radius, uv, desc,
-                                     self.config.max_hamming, self.config.ratio, tree)
+        pairs = search_by_projection(
+            proj[idx],
+            pdesc[idx],
+            radius,
+            uv,
+            desc,
+            self.config.max_hamming,
+            self.config.ratio,
+            tree,
+        )
         pairs[:, 0] = idx[pairs[:, 0]]
         return pairs
 
@@ -122,8 +148,9 @@ class Tracker:
         pairs = match_brute_force(pdesc, desc, ratio=0.75, max_hamming=self.config.max_hamming)
         if len(pairs) < self.config.min_inliers:
             return None, pairs
-        T, inl = pnp_ransac(xyz[pairs[:, 0]], uv[pairs[:, 1]], self.K,
-                            self.config.pnp_reprojection_px, self.seed)
+        T, inl = pnp_ransac(
+            xyz[pairs[:, 0]], uv[pairs[:, 1]], self.K, self.config.pnp_reprojection_px, self.seed
+        )
         if T is None or inl.sum() < self.config.min_inliers:
             return None, pairs
         return T, pairs[inl]
@@ -133,8 +160,9 @@ class Tracker:
         the_map.visible[local_ids[ok]] += 1
         the_map.found[local_ids[found_idx]] += 1
 
-    def relocalize(self, the_map: Map, uv: np.ndarray, desc: np.ndarray,
-                   octaves: np.ndarray, n_keyframes: int) -> TrackResult:
+    def relocalize(
+        self, the_map: Map, uv: np.ndarray, desc: np.ndarray, octaves: np.ndarray, n_keyframes: int
+    ) -> TrackResult:
         """Pose from scratch against the points of the last ``n_keyframes`` keyframes."""
         local_ids = the_map.local_point_ids(n_keyframes)
         return self.track(the_map, local_ids, uv, desc, octaves, None)

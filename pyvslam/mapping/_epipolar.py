@@ -53,14 +53,26 @@ def epipolar_best_two(uv_a, lines_b, band2_a, oct_a, oct_b, desc_a, desc_b, popc
     return best_b, best, second
 
 
-def epipolar_candidates(uv_a: np.ndarray, uv_b: np.ndarray, F: np.ndarray, band2_a: np.ndarray,
-                        oct_a: np.ndarray, oct_b: np.ndarray, desc_a: np.ndarray,
-                        desc_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def epipolar_candidates(
+    uv_a: np.ndarray,
+    uv_b: np.ndarray,
+    F: np.ndarray,
+    band2_a: np.ndarray,
+    oct_a: np.ndarray,
+    oct_b: np.ndarray,
+    desc_a: np.ndarray,
+    desc_b: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Numpy-facing wrapper of :func:`epipolar_best_two`; F maps b's pixels to lines in a."""
     lines = np.c_[uv_b, np.ones(len(uv_b))] @ F.T
     lines /= np.maximum(np.hypot(lines[:, 0], lines[:, 1]), 1e-12)[:, None]
     return epipolar_best_two(
-        np.ascontiguousarray(uv_a, np.float64), np.ascontiguousarray(lines), band2_a.astype(np.float64),
-        oct_a.astype(np.int32), oct_b.astype(np.int32), np.ascontiguousarray(desc_a),
-        np.ascontiguousarray(desc_b), POPCOUNT,
+        np.ascontiguousarray(uv_a, np.float64),
+        np.ascontiguousarray(lines),
+        band2_a.astype(np.float64),
+        oct_a.astype(np.int32),
+        oct_b.astype(np.int32),
+        np.ascontiguousarray(desc_a),
+        np.ascontiguousarray(desc_b),
+        POPCOUNT,
     )

@@ -17,8 +17,9 @@ def reference_tracked(the_map: Map, kf: Keyframe, min_obs: int = 2) -> int:
     return int((the_map.n_obs[ids] >= min_obs).sum())
 
 
-def need_keyframe(n_inliers: int, n_ref_tracked: int, frames_since: int,
-                  config: MappingConfig) -> bool:
+def need_keyframe(
+    n_inliers: int, n_ref_tracked: int, frames_since: int, config: MappingConfig
+) -> bool:
     """ORB-SLAM's test: enough frames passed and the frame tracks clearly fewer points.
 
     Args:
@@ -30,8 +31,10 @@ def need_keyframe(n_inliers: int, n_ref_tracked: int, frames_since: int,
         return False
     if frames_since >= config.keyframe_max_frames:
         return True
-    return (n_inliers < config.keyframe_tracked_ratio * n_ref_tracked
-            or n_inliers < config.keyframe_min_inliers)
+    return (
+        n_inliers < config.keyframe_tracked_ratio * n_ref_tracked
+        or n_inliers < config.keyframe_min_inliers
+    )
 
 
 def cull_recent_points(the_map: Map, kf_id: int, config: MappingConfig) -> int:
@@ -49,3 +52,10 @@ def cull_recent_points(the_map: Map, kf_id: int, config: MappingConfig) -> int:
     bad = (ratio < config.cull_found_ratio) | ((age >= 2) & (the_map.n_obs[young] <= 2))
     the_map.remove_points(young[bad])
     return int(bad.sum())
+
+
+def triangulation_partners(the_map: Map, n: int) -> list[Keyframe]:
+    """Up to ``n`` earlier keyframes at growing distances back (1, 2, 4, 8, ...): the near ones
+    share most points, the far ones give the parallax that forward motion lacks."""
+    kfs = the_map.recent_keyframes(2 ** (n - 1) + 1)[:-1]
+    return [kfs[-(2**k)] for k in range(n) if 2**k <= len(kfs)]

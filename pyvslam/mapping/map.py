@@ -30,8 +30,16 @@ class Keyframe:
         point_ids: (N,) int64 observed map point per keypoint (-1: none), or None once released.
     """
 
-    def __init__(self, kf_id: int, frame_index: int, timestamp: float, T_world_cam: np.ndarray,
-                 keypoints: Keypoints, uv: np.ndarray, point_ids: np.ndarray) -> None:
+    def __init__(
+        self,
+        kf_id: int,
+        frame_index: int,
+        timestamp: float,
+        T_world_cam: np.ndarray,
+        keypoints: Keypoints,
+        uv: np.ndarray,
+        point_ids: np.ndarray,
+    ) -> None:
         self.id = kf_id
         self.frame_index = frame_index
         self.timestamp = timestamp
@@ -122,8 +130,15 @@ class Map:
         self.remove_points(pids[self.n_obs[pids] <= 0])
 
     # ---- keyframes ----------------------------------------------------------------------
-    def add_keyframe(self, frame_index: int, timestamp: float, T_world_cam: np.ndarray,
-                     keypoints: Keypoints, uv: np.ndarray, point_ids: np.ndarray) -> Keyframe:
+    def add_keyframe(
+        self,
+        frame_index: int,
+        timestamp: float,
+        T_world_cam: np.ndarray,
+        keypoints: Keypoints,
+        uv: np.ndarray,
+        point_ids: np.ndarray,
+    ) -> Keyframe:
         """Append a keyframe; its observed points get one more observation each."""
         kf_id = self.keyframes[-1].id + 1 if self.keyframes else 0
         kf = Keyframe(kf_id, frame_index, timestamp, T_world_cam, keypoints, uv, point_ids.copy())

@@ -34,8 +34,14 @@ def fundamental_between(T_cw_a: np.ndarray, T_cw_b: np.ndarray, K: np.ndarray) -
     return K_inv.T @ tx @ R @ K_inv
 
 
-def triangulate_pair(the_map: Map, kf_a: Keyframe, kf_b: Keyframe, K: np.ndarray,
-                     config: MappingConfig, scale_factor: float) -> int:
+def triangulate_pair(
+    the_map: Map,
+    kf_a: Keyframe,
+    kf_b: Keyframe,
+    K: np.ndarray,
+    config: MappingConfig,
+    scale_factor: float,
+) -> int:
     """Create points seen by ``kf_a`` (new) and ``kf_b``; returns how many were added."""
     free_a = np.flatnonzero(kf_a.point_ids < 0)
     free_b = np.flatnonzero(kf_b.point_ids < 0)
@@ -47,22 +53,13 @@ def triangulate_pair(the_map: Map, kf_a: Keyframe, kf_b: Keyframe, K: np.ndarray
         return 0
     uv_a, uv_b = kf_a.uv[free_a], kf_b.uv[free_b]
     oct_a, oct_b = kf_a.keypoints.octaves[free_a], kf_b.keypoints.octaves[free_b]
-    F = fundamental_between(T_a, T_b, K)
-    band2 = CHI2_1DOF * level_sigma(oct_a, scale_factor) ** 2
-    best_b, best, second = epipolar_candidates(
-        uv_a, uv_b, F, band2, oct_a, oct_b, kf_a.keypoints.descriptors[free_a],
-        kf_b.keypoints.descriptors[free_b],
-    )
-    ok = (best_b >= 0) & (best <= config.triangulation_hamming)
-    ok &= best < config.triangulation_ratio * second
-    idx = np.flatnonzero(ok)
-    pairs = one_to_one(idx, best_b[idx], best[idx].astype(np.float64))
+    pairs = _epipolar_pairs(kf_a, kf_b, free_a, free_b, K, config, scale_factor)
     if len(pairs) == 0:
         return 0
     ia, ib = pairs[:, 0], pairs[:, 1]
     X = triangulate(K @ T_a[:3], K @ T_b[:3], uv_a[ia], uv_b[ib])
-    good = _check(X, T_a, T_b, uv_a[ia], uv_b[ib], level_sigma(oct_a[ia], scale_factor),
-                  level_sigma(oct_b[ib], scale_factor), K, config)
+    sig_a, sig_b = level_sigma(oct_a[ia], scale_factor), level_sigma(oct_b[ib], scale_factor)
+    good = _check(X, T_a, T_b, uv_a[ia], uv_b[ib], sig_a, sig_b, K, config)
     if not good.any():
         return 0
     ka, kb = free_a[ia[good]], free_b[ib[good]]
@@ -70,6 +67,21 @@ def triangulate_pair(the_map: Map, kf_a: Keyframe, kf_b: Keyframe, K: np.ndarray
     kf_a.point_ids[ka] = ids
     kf_b.point_ids[kb] = ids
     return int(good.sum())
+
+
+def _epipolar_pairs(kf_a, kf_b, free_a, free_b, K, config: MappingConfig, scale_factor: float):
+    """(M, 2) pairs (index into free_a, index into free_b) matched inside the epipolar band."""
+    oct_a, oct_b = kf_a.keypoints.octaves[free_a], kf_b.keypoints.octaves[free_b]
+    F = fundamental_between(kf_a.T_cam_world, kf_b.T_cam_world, K)
+    band2 = CHI2_1DOF * level_sigma(oct_a, scale_factor) ** 2
+    best_b, best, second = epipolar_candidates(
+        kf_a.uv[free_a], kf_b.uv[free_b], F, band2, oct_a, oct_b,
+        kf_a.keypoints.descriptors[free_a], kf_b.keypoints.descriptors[free_b],
+    )  # fmt: skip
+    ok = (best_b >= 0) & (best <= config.triangulation_hamming)
+    ok &= best < config.triangulation_ratio * second
+    idx = np.flatnonzero(ok)
+    return one_to_one(idx, best_b[idx], best[idx].astype(np.float64))
 
 
 def _check(X, T_a, T_b, uv_a, uv_b, sig_a, sig_b, K, config: MappingConfig) -> np.ndarray:
