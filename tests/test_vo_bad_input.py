@@ -76,3 +76,69 @@ def test_too_few_features_is_a_state_not_an_error(clip):
     r = vo.process(_with_image(frames[10], flat))
     assert r.state == TrackState.LOST
     assert r.n_kept < vo.config.features.min_keypoints
+
+
+def test_a_scene_cut_reinitializes_and_records_the_break(clip, shared_data):
+    from pyvslam.datasets import open_sequence
+
+    seq, frames = clip
+    other = open_sequence("KITTI/06", data_root=shared_data)  # same camera size, another street
+    images = [f.image for f in frames[:15]] + [other.frame(i).image for i in range(20)]
+    vo = VisualOdometry(seq.camera)
+    results = [vo.process(Frame(i, 0.1 * i, im)) for i, im in enumerate(images)]
+    limit = vo.config.tracking.lost_frames_before_reinit
+    assert vo.counts["reinitializations"] == 1
+    assert vo.breaks == [{"frame": 15 + limit, "reason": f"lost for {limit} frames"}]
+    assert vo.counts["REINITIALIZED"] == 1
+    assert all(r.state == TrackState.OK for r in results[-5:])
+    traj = vo.trajectory()
+    assert np.all(np.diff(traj.timestamps) > 0) and len(traj) >= 25
+
+
+class _RightHalfOnly:
+    """A filter that tells the detector to skip the left half, and records what it is shown."""
+
+    name = "right_half"
+
+    def __init__(self):
+        self.min_x = np.inf
+
+    def detection_mask(self, image):
+        mask = np.zeros(image.shape, np.uint8)
+        mask[:, image.shape[1] // 2 :] = 255
+        return mask
+
+    def keep(self, image, points_xy, sizes):
+        self.min_x = min(self.min_x, float(points_xy[:, 0].min()))
+        return np.ones(len(points_xy), dtype=bool)
+
+
+def test_detection_mask_is_used_only_when_the_config_asks(clip):
+    from pyvslam.config import VOConfig, override
+
+    seq, frames = clip
+    width = frames[0].image.shape[1]
+    for use, expect_left in ((False, True), (True, False)):
+        flt = _RightHalfOnly()
+        cfg = override(VOConfig(), {"features.use_detection_mask": use})
+        r = VisualOdometry(seq.camera, cfg, keypoint_filter=flt).process(frames[0])
+        assert r.n_keypoints == cfg.features.n_features
+        assert (flt.min_x < width / 2 - 20) == expect_left
+
+
+class _BadDetectionMask(_RightHalfOnly):
+    name = "bad_detection_mask"
+
+    def detection_mask(self, image):
+        return np.ones(image.shape, bool)
+
+
+def test_a_wrong_detection_mask_raises_naming_the_filter(clip):
+    from pyvslam.config import VOConfig, override
+    from pyvslam.errors import FilterError
+
+    seq, frames = clip
+    cfg = override(VOConfig(), {"features.use_detection_mask": True})
+    vo = VisualOdometry(seq.camera, cfg, keypoint_filter=_BadDetectionMask())
+    with pytest.raises(FilterError, match="bad_detection_mask"):
+        vo.process(frames[0])

@@ -57,6 +57,10 @@ class OrbExtractor:
             At most ``n_features`` keypoints, spread over the grid.
         """
         kps = list(self._orb.detect(image, mask))
+        if len(kps) < self.config.n_features:
+            # Low contrast, or a detection mask: lower the FAST threshold (as ORB-SLAM does)
+            # so the budget is still spent, inside the allowed region.
+            kps = list(self._orb_low.detect(image, mask))
         pts = cv2.KeyPoint_convert(kps).reshape(-1, 2) if kps else np.zeros((0, 2), np.float32)
         # Cells the strong threshold left empty get a second pass at the low threshold, as
         # ORB-SLAM does per cell: faint texture (road, walls) then gets its share too.
