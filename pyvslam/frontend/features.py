@@ -18,8 +18,6 @@ from ..types import Keypoints
 
 log = logging.getLogger(__name__)
 
-OVERSAMPLE = 3  # ORB detects this many times the budget; the grid keeps the spread-out best
-
 
 class OrbExtractor:
     """Detect and describe ORB keypoints with an even spatial spread.
@@ -31,7 +29,7 @@ class OrbExtractor:
     def __init__(self, config: FeatureConfig) -> None:
         self.config = config
         self._orb = cv2.ORB_create(
-            nfeatures=config.n_features * OVERSAMPLE,
+            nfeatures=config.n_features * config.oversample,
             scaleFactor=config.scale_factor,
             nlevels=config.n_levels,
             edgeThreshold=config.edge_threshold,
@@ -39,7 +37,7 @@ class OrbExtractor:
             fastThreshold=config.fast_threshold,
         )
         self._orb_low = cv2.ORB_create(
-            nfeatures=config.n_features * OVERSAMPLE,
+            nfeatures=config.n_features * config.oversample,
             scaleFactor=config.scale_factor,
             nlevels=config.n_levels,
             edgeThreshold=config.edge_threshold,
