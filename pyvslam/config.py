@@ -26,7 +26,7 @@ class FeatureConfig:
     min_fast_threshold: int = 7
     grid_cell_px: int = 32  # the image is split into cells this size so features spread out
     edge_threshold: int = 19
-    oversample: int = 3  # ORB detects this many times the budget; the grid keeps the spread-out best
+    oversample: int = 3  # ORB detects this many times the budget; the grid keeps the best spread
     fill_empty_cells: bool = False  # second, low-threshold pass in cells left without corners
     use_detection_mask: bool = False  # ask the filter where to detect, when it can say
     min_keypoints: int = 50  # fewer after the filter: the frame cannot be tracked
