@@ -135,3 +135,16 @@ def test_filter_returning_a_wrong_mask_raises_naming_it(kitti06):
     vo = VisualOdometry(seq.camera, keypoint_filter=_WrongMask())
     with pytest.raises(FilterError, match="wrong_mask"):
         vo.process(seq.frame(0))
+
+
+def test_opencv_threads_do_not_change_the_trajectory(kitti06):
+    import cv2
+
+    seq, vo, _ = kitti06
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        single, _ = run_vo(seq)
+    finally:
+        cv2.setNumThreads(threads)
+    assert np.array_equal(vo.trajectory().T_world_cam, single.trajectory().T_world_cam)
