@@ -360,7 +360,11 @@ class VisualOdometry:
 
     # ---- results ------------------------------------------------------------------------
     def trajectory(self) -> Trajectory:
-        """Every posed frame with its final estimate, in time order."""
+        """Every posed frame with its final estimate, in time order.
+
+        Includes the first view of each initialization, which gets its pose (the map's origin)
+        only when the second view is accepted, after its own FrameResult said NOT_INITIALIZED.
+        """
         if not self._records:
             return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
         order = sorted(range(len(self._records)), key=lambda i: self._records[i][0])
