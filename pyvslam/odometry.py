@@ -84,7 +84,8 @@ class VisualOdometry:
         camera: intrinsics of the sequence.
         config: all settings (defaults when None).
         keypoint_filter: called on every frame after detection, before matching.
-        seed: seeds every random choice (OpenCV RANSAC), so a run is repeatable bit for bit.
+        seed: picks the order of the RANSAC samples (initialization, PnP), so runs with different
+            seeds differ the way RANSAC runs do, and the same seed repeats a run bit for bit.
     """
 
     def __init__(

@@ -91,6 +91,18 @@ def test_same_seed_gives_bit_identical_trajectory(kitti06):
     assert np.array_equal(vo.map_points(), again.map_points())
 
 
+def test_another_seed_gives_another_run_within_the_floors(kitti06):
+    # The seed orders the RANSAC samples: runs must differ (else ablation runs are copies) and
+    # every one of them must still track.
+    from pyvslam.evaluation import evaluate
+
+    seq, vo, _ = kitti06
+    other, results = run_vo(seq, seed=1)
+    assert not np.array_equal(vo.trajectory().T_world_cam, other.trajectory().T_world_cam)
+    assert len(other.trajectory()) == len(seq)
+    assert evaluate(other.trajectory(), seq.ground_truth, align="sim3").rmse < 1.0
+
+
 def test_keep_all_filter_equals_no_filter(kitti06):
     seq, vo, _ = kitti06
     filtered, results = run_vo(seq, keypoint_filter=KeepAll())

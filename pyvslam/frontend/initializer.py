@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from ..config import InitConfig
+from .pose import ransac_order
 
 log = logging.getLogger(__name__)
 
@@ -61,17 +62,18 @@ def initialize_two_view(
         uv1, uv2: (M, 2) float64 matched pixels in views 1 and 2 (undistorted).
         K: (3, 3) intrinsics.
         config: thresholds (inliers, parallax, triangulated points, RANSAC pixels).
-        seed: OpenCV RNG seed, so RANSAC draws the same samples every run.
+        seed: picks the order of the RANSAC samples (see :func:`pose.ransac_order`).
     Returns:
         A TwoViewResult, or a TwoViewRejection saying why not.
     """
     if len(uv1) < config.min_matches:
         return TwoViewRejection(f"{len(uv1)} matches < {config.min_matches}")
     th = config.ransac_threshold_px
-    cv2.setRNGSeed(seed)
-    H, _ = cv2.findHomography(uv1, uv2, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=200)
-    cv2.setRNGSeed(seed)
-    F, _ = cv2.findFundamentalMat(uv1, uv2, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
+    # Both models are scored on all matches below, so only the sample order depends on the seed.
+    order = ransac_order(len(uv1), seed)
+    a, b = uv1[order], uv2[order]
+    H, _ = cv2.findHomography(a, b, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=200)
+    F, _ = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
     if F is not None and F.shape != (3, 3):
         F = F[:3]
     s_h, in_h = score_homography(H, uv1, uv2, th) if H is not None else (0.0, None)

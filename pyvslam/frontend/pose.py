@@ -136,10 +136,10 @@ def pnp_ransac(
     inlier = np.zeros(len(X), bool)
     if len(X) < 6:
         return None, inlier
-    cv2.setRNGSeed(seed)
+    order = ransac_order(len(X), seed)
     ok, rvec, tvec, idx = cv2.solvePnPRansac(
-        X.astype(np.float64),
-        uv.astype(np.float64),
+        X[order].astype(np.float64),
+        uv[order].astype(np.float64),
         K,
         None,
         iterationsCount=iterations,
@@ -152,5 +152,18 @@ def pnp_ransac(
     T = np.eye(4)
     T[:3, :3] = _so3_exp(rvec.ravel())
     T[:3, 3] = tvec.ravel()
-    inlier[idx.ravel()] = True
+    inlier[order[idx.ravel()]] = True
     return T, inlier
+
+
+def ransac_order(n: int, seed: int) -> np.ndarray:
+    """The order in which ``n`` correspondences are handed to an OpenCV RANSAC.
+
+    OpenCV's RANSAC draws its minimal samples from an internal generator with a fixed state
+    (``cv2.setRNGSeed`` does not reach it), so a run's seed can only change which samples are
+    tried through the order of the input. Seed 0 keeps the natural order; any other seed gives
+    a fixed permutation. Either way the same seed gives the same result, bit for bit.
+    """
+    if seed == 0:
+        return np.arange(n)
+    return np.random.default_rng(seed).permutation(n)
