@@ -15,6 +15,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import CameraError, DatasetError
+from ..io import poses_from_tq
 from ..types import Trajectory
 from .base import Sequence, check_timestamps, parse_floats, read_image_file, read_number_rows
 from .camera_file import read_camera_file
@@ -130,24 +131,8 @@ def read_tum_trajectory(path: str | Path) -> Trajectory:
         if np.linalg.norm(data[i, 4:]) < 1e-9:
             raise DatasetError(f"{path}:{line}: quaternion qx qy qz qw is zero")
     check_timestamps(path, [line for line, _ in rows], data[:, 0])
-    poses = np.tile(np.eye(4), (len(rows), 1, 1))
-    poses[:, :3, :3] = quat_xyzw_to_matrix(data[:, 4:8])
-    poses[:, :3, 3] = data[:, 1:4]
+    poses = poses_from_tq(data[:, 1:4], data[:, 4:8])  # pose conversions live in pyvslam.io
     return Trajectory(timestamps=data[:, 0].copy(), T_world_cam=poses)
-
-
-def quat_xyzw_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """(N, 4) quaternions (x, y, z, w; normalised here) -> (N, 3, 3) rotation matrices."""
-    q = np.asarray(quat_xyzw, dtype=np.float64)
-    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
 
 
 def associate(ground_truth: Trajectory, timestamps: np.ndarray, max_time_diff: float) -> Trajectory:
