@@ -72,3 +72,23 @@ def test_fast_equals_reference_on_real_frames(shared_data):
         at = ggcm_e_at(img, pts)
         assert np.array_equal(at, ggcm_e(patches, method="numpy")), path
         assert np.array_equal(at[:300], ggcm_e(patches[:300], method="reference")), path
+
+
+def test_energy_limit_is_the_reference_comparison():
+    """``total < energy_limit(N, th)`` decides exactly as ``total / N**2 < th`` for every total,
+    including thresholds that are a ratio t / N**2 exactly or one float step from it."""
+    from semantic_filter._kernels import energy_limit
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    for n_pix in range(4, 100):
+        d = float(n_pix * n_pix)
+        ties = [t / d for t in rng.integers(1, n_pix * n_pix + 1, 4)]
+        near = [np.nextafter(x, s) for x in ties for s in (0.0, 2.0)]
+        for th in [*ties, *near, *rng.uniform(1e-4, 1.0, 4), 0.25, 1.0]:
+            totals = np.arange(n_pix * n_pix + 1, dtype=np.float64)
+            textured = totals / d < th
+            limit = energy_limit(n_pix, float(th))
+            assert np.array_equal(textured, np.arange(len(totals)) < limit), (n_pix, th)
+            checked += 1
+    assert checked == 96 * 18
