@@ -1,18 +1,24 @@
 """GGCM-E speed: reference loop, numpy batch, compiled kernel, and 2000 keypoints of a KITTI frame.
 
 Usage: python benchmarks/bench_ggcm.py [--data-root ../shared/data] [--repeat 20] [--cold]
+       [--against GIT_REV]
 
-Prints patches/s and ms per 2000 keypoints (best of --repeat, wall clock and CPU time of this
-process; on a shared machine the CPU time is the steadier figure). The first-call time is
-measured in a fresh interpreter: with numba's on-disk cache present it is the cache load,
-with --cold the cache files of semantic_filter/_kernels.py are deleted first (a full compile).
+Prints patches/s and ms per 2000 keypoints (median of --repeat, wall clock and CPU time of this
+process; on a shared machine the CPU time is the steadier figure) and the load average. The
+first-call time is measured in a fresh interpreter: with numba's on-disk cache present it is the
+cache load, with --cold the cache files of semantic_filter/_kernels.py are deleted first (a full
+compile). --against REV also times the kernel module of that git revision on the same keypoints,
+alternating calls with today's, and prints the ratio: the fair comparison on a loaded machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,15 +37,57 @@ FIRST_CALL = (
 )
 
 
-def best(fn, repeat: int) -> tuple[float, float]:
-    """Best wall and CPU seconds of ``repeat`` calls."""
+def median_times(fn, repeat: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of ``repeat`` calls."""
     walls, cpus = [], []
     for _ in range(repeat):
         w, c = time.perf_counter(), time.process_time()
         fn()
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - c)
-    return min(walls), min(cpus)
+    return float(np.median(walls)), float(np.median(cpus))
+
+
+def kernels_at(rev: str, folder: Path):
+    """The semantic_filter/_kernels.py of git revision ``rev``, imported as its own module."""
+    src = subprocess.run(
+        ["git", "show", f"{rev}:semantic_filter/_kernels.py"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=REPO,
+    ).stdout
+    path = folder / "kernels_at_rev.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location("kernels_at_rev", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def compare_with(rev: str, img: np.ndarray, pts: np.ndarray, repeat: int) -> None:
+    """Median CPU ms of today's kernel and of ``rev``'s on the same padded frame, alternating."""
+    from semantic_filter import _kernels
+    from semantic_filter.ggcm import _intensity_table, _padded_and_corners, split_bounds
+
+    padded, corners = _padded_and_corners(img, pts, 33)
+    starts, sizes = split_bounds(33, 4)
+    args = (padded, corners, starts, sizes, 16, 0.25, _intensity_table(16))
+    with tempfile.TemporaryDirectory() as folder:
+        old = kernels_at(rev, Path(folder))
+        if not np.array_equal(old.counts_at_corners(*args), _kernels.counts_at_corners(*args)):
+            raise SystemExit(f"counts differ from revision {rev}")
+        times: dict[str, list[float]] = {"today": [], rev: []}
+        for _ in range(repeat):
+            for name, fn in (("today", _kernels.counts_at_corners), (rev, old.counts_at_corners)):
+                c = time.process_time()
+                fn(*args)
+                times[name].append(time.process_time() - c)
+    ms = {k: float(np.median(v)) * 1e3 for k, v in times.items()}
+    print(
+        f"kernel alone, median CPU ms per {len(pts)} keypoints: today {ms['today']:.2f}, "
+        f"{rev} {ms[rev]:.2f} (x{ms[rev] / ms['today']:.2f}); identical counts"
+    )
 
 
 def first_call_seconds(cold: bool) -> float:
@@ -57,7 +105,9 @@ def main() -> None:
     ap.add_argument("--data-root", default=str(REPO.parent / "shared" / "data"))
     ap.add_argument("--repeat", type=int, default=20)
     ap.add_argument("--cold", action="store_true", help="delete the numba cache first")
+    ap.add_argument("--against", metavar="GIT_REV", help="also time this revision's kernel")
     args = ap.parse_args()
+    print("load average at start: {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(
         f"first call (import + kernel {'compile' if args.cold else 'cache load'}): "
         f"{first_call_seconds(args.cold):.2f} s"
@@ -88,10 +138,14 @@ def main() -> None:
     ]
     print(f"{'what':50s} {'patches/s (cpu)':>16s} {'ms/2000 wall':>13s} {'ms/2000 cpu':>12s}")
     for name, fn, count, repeat in rows:
-        wall, cpu = best(fn, repeat)
+        wall, cpu = median_times(fn, repeat)
         print(
             f"{name:50s} {count / cpu:16,.0f} {wall / count * 2000e3:13.2f} {cpu / count * 2000e3:12.2f}"
         )
+
+    if args.against:
+        compare_with(args.against, img, pts, args.repeat)
+    print("load average at end: {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":

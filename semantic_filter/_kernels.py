@@ -150,8 +150,16 @@ def _patch_count(img, r0, c0, starts, sizes, levels, limits, ftab, bufs, hist):
     for a in range(len(starts)):
         for b in range(len(starts)):
             count += _region_textured(
-                img, r0 + starts[a], c0 + starts[b], sizes[a], sizes[b],
-                levels, limits[a, b], ftab, bufs, hist,
+                img,
+                r0 + starts[a],
+                c0 + starts[b],
+                sizes[a],
+                sizes[b],
+                levels,
+                limits[a, b],
+                ftab,
+                bufs,
+                hist,
             )
     return count
 
@@ -186,7 +194,15 @@ def counts_at_corners(padded, corners_rc, starts, sizes, levels, th, ftab):
     limits, bufs, hist = _workspace(sizes, levels, th)
     for p in range(corners_rc.shape[0]):
         out[p] = _patch_count(
-            padded, corners_rc[p, 0], corners_rc[p, 1], starts, sizes, levels, limits, ftab,
-            bufs, hist,
+            padded,
+            corners_rc[p, 0],
+            corners_rc[p, 1],
+            starts,
+            sizes,
+            levels,
+            limits,
+            ftab,
+            bufs,
+            hist,
         )
     return out
