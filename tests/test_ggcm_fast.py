@@ -39,7 +39,9 @@ def mixed_patches(count: int, n: int, seed: int) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("l, n, th", [(16, 33, 0.25), (9, 33, 0.2), (25, 31, 0.3), (16, 20, 0.25)])
+@pytest.mark.parametrize(
+    "l, n, th", [(16, 33, 0.25), (9, 33, 0.2), (25, 31, 0.3), (16, 20, 0.25), (16, 9, 0.5)]
+)
 def test_fast_and_numpy_equal_reference_on_random_patches(l, n, th):
     patches = mixed_patches(400, n, seed=l + n)
     ref = ggcm_e(patches, l=l, th=th, method="reference")
