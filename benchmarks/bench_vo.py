@@ -4,20 +4,28 @@ Usage:
     python benchmarks/bench_vo.py KITTI/07 [--data-root ../shared/data] [--frames N] [--no-ba]
     python benchmarks/bench_vo.py --synth drive --frames 1000 --rss
     python benchmarks/bench_vo.py path/to/rendered/synth/folder
+    python benchmarks/bench_vo.py KITTI/07 --config realtime --prefetch
+
+CPU time per frame (time.process_time, all threads of this process: OpenCV may use two) is
+printed next to wall-clock frames/s, since on a shared machine the wall clock also measures the
+other jobs.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import resource
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from pyvslam.config import VOConfig, override
+from pyvslam.configs import load_config_source
 from pyvslam.odometry import STAGES, VisualOdometry
 from pyvslam.types import TrackState
 
@@ -57,28 +65,38 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-ba", action="store_true")
     ap.add_argument("--rss", action="store_true", help="print resident memory every 100 frames")
+    ap.add_argument("--config", default=None, help="a preset name (realtime) or a YAML file")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides key=value")
+    ap.add_argument("--prefetch", action="store_true", help="decode the next image in a thread")
     ap.add_argument("-v", action="store_true")
     args = ap.parse_args()
     logging.basicConfig(level=logging.DEBUG if args.v else logging.WARNING)
     seq = open_any(args)
-    changes = dict(kv.split("=", 1) for kv in args.set)
+    changes = load_config_source(args.config) if args.config else {}
+    changes.update(dict(kv.split("=", 1) for kv in args.set))
     if args.no_ba:
         changes["backend.enabled"] = "false"
     cfg = override(VOConfig(), changes)
     vo = VisualOdometry(seq.camera, cfg, seed=args.seed)
     n = min(len(seq), args.frames) if args.frames else len(seq)
     results, t_read = [], 0.0
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
+    # --prefetch decodes frame i+1 in a thread while frame i is processed (PNG decoding and
+    # OpenCV release the GIL); "read" is then the time spent waiting for the decoder.
+    pool = ThreadPoolExecutor(1) if args.prefetch else None
+    ahead = pool.submit(seq.frame, 0) if pool else None
     for i in range(n):
         t0 = time.perf_counter()
-        frame = seq.frame(i)
+        frame = ahead.result() if pool else seq.frame(i)
+        if pool and i + 1 < n:
+            ahead = pool.submit(seq.frame, i + 1)
         t_read += time.perf_counter() - t0
         results.append(vo.process(frame))
         if args.rss and (i + 1) % 100 == 0:
             print(f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}")
-    wall = time.perf_counter() - t_start
+    wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
     report(seq, vo, results, wall, t_read, n)
+    print(f"cpu {1000 * cpu / n:.1f} ms per frame, load average {os.getloadavg()[0]:.2f}")
 
 
 def report(seq, vo, results, wall, t_read, n) -> None:

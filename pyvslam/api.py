@@ -84,13 +84,19 @@ class RunResult:
 
 
 def resolve_config(config: Any) -> cfg.VOConfig:
-    """A VOConfig from None, a VOConfig, a dict of overrides, or a YAML file path."""
+    """A VOConfig from None, a VOConfig, a dict of overrides, a preset name or a YAML path.
+
+    A bare name such as ``"realtime"`` (no ``/``, no ``.yaml``) is a preset shipped in
+    ``pyvslam/configs/``; an unknown name is a ConfigError listing the presets.
+    """
     if config is None:
         return cfg.VOConfig()
     if isinstance(config, cfg.VOConfig):
         return config
     if isinstance(config, (str, Path)):
-        return cfg.override(cfg.VOConfig(), cfg.load_yaml(config))
+        from .configs import load_config_source
+
+        return cfg.override(cfg.VOConfig(), load_config_source(config))
     if isinstance(config, dict):
         return cfg.override(cfg.VOConfig(), config)
     raise cfg.ConfigError(f"config must be a VOConfig, a dict or a YAML path, got {type(config)}")

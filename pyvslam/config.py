@@ -55,6 +55,8 @@ class TrackingConfig:
     min_inliers: int = 30
     pnp_reprojection_px: float = 3.0
     refine_radius_px: float = 5.0  # second search, around the refined pose
+    refine_rounds: int = 4  # motion-only BA: inlier/outlier reclassifications
+    refine_iterations: int = 10  # Gauss-Newton steps per round (most converge in 3-5)
     lost_frames_before_reinit: int = 5  # relocalization attempts before starting a new map
     relocalize_keyframes: int = 5
 
@@ -89,6 +91,7 @@ class BackendConfig:
     pixel_sigma: float = 1.0
     gate_px: float = 8.0
     enabled: bool = True
+    every_keyframes: int = 1  # optimize at every n-th keyframe (2: half the BA time)
 
 
 @dataclasses.dataclass(frozen=True)

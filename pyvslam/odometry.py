@@ -326,7 +326,8 @@ class VisualOdometry:
         for other in triangulation_partners(the_map, cfg.triangulation_neighbours):
             triangulate_pair(the_map, kf, other, self.K, cfg, self.config.features.scale_factor)
         cull_recent_points(the_map, kf.id, cfg)
-        if self.config.backend.enabled:
+        backend = self.config.backend
+        if backend.enabled and len(self._keyframes) % max(backend.every_keyframes, 1) == 0:
             t0 = time.perf_counter()
             local_bundle_adjustment(
                 the_map, self.K, self.config.backend, self.config.features.scale_factor

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import load_yaml, parse_key_values
+from ..config import parse_key_values
+from ..configs import load_config_source
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     flt.add_argument("--filter-arg", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                      help="filter arguments, e.g. classes=6 (repeatable)")
     run = p.add_argument_group("run")
-    run.add_argument("--config", help="YAML file overriding the default configuration")
+    run.add_argument("--config", help="a preset name (e.g. realtime) or a YAML file "
+                     "overriding the default configuration")
     run.add_argument("--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                      help="override one config value, e.g. features.n_features=1500")
     run.add_argument("--seed", type=int, default=0, help="seed (same seed, same trajectory)")
@@ -41,7 +43,7 @@ def main(args: argparse.Namespace) -> int:
 
     overrides: dict = {}
     if args.config:
-        overrides.update(load_yaml(args.config))
+        overrides.update(load_config_source(args.config))
     overrides.update(parse_key_values(args.set, "--set"))
     result = run(
         args.seq,

@@ -92,14 +92,14 @@ class Tracker:
         n_matches = len(pairs)
         if T is None:
             return TrackResult(None, none.point_ids, n_matches, 0, True)
-        T, inl = refine_pose(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]], self.K)
+        T, inl = self._refine(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]])
         if inl.sum() < cfg.min_inliers:
             return TrackResult(None, none.point_ids, n_matches, int(inl.sum()), used_pnp)
         # Second pass with the refined pose: a tight radius finds the points the first missed.
         pairs = self._search(T, xyz, pdesc, uv, desc, tree, cfg.refine_radius_px)
         if len(pairs) < cfg.min_inliers:
             return TrackResult(None, none.point_ids, n_matches, len(pairs), used_pnp)
-        T, inl = refine_pose(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]], self.K)
+        T, inl = self._refine(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]])
         n_inl = int(inl.sum())
         self._count_visible(the_map, local_ids, T, pairs[inl, 0])
         if n_inl < cfg.min_inliers:
@@ -121,6 +121,10 @@ class Tracker:
             return T_pred, pairs, False
         T, pairs = self._pnp(xyz, pdesc, uv, desc)
         return T, pairs, True
+
+    def _refine(self, T, X, uv, sigma) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        return refine_pose(T, X, uv, sigma, self.K, cfg.refine_rounds, cfg.refine_iterations)
 
     def _in_view(self, T: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         proj, z = project(T, xyz, self.K)
