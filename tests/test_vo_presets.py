@@ -71,3 +71,20 @@ def test_realtime_preset_keeps_kitti07_accurate(shared_data):
     ate = evaluate(vo.trajectory(), seq.ground_truth, align="sim3")
     assert len(vo.trajectory()) >= 0.95 * len(seq)
     assert ate.rmse <= 0.5  # default config: 0.231 m; ORB-SLAM3: 0.313 m
+
+
+@pytest.mark.slow
+def test_bundle_adjustment_every_second_keyframe(shared_data):
+    from pyvslam.datasets import open_sequence
+    from pyvslam.odometry import VisualOdometry
+
+    seq = open_sequence("KITTI/07", data_root=shared_data)
+    vo = VisualOdometry(seq.camera, resolve_config({"backend.every_keyframes": 2}))
+    results = [vo.process(seq.frame(i)) for i in range(60)]
+    tracked_kfs = [r for r in results if r.is_keyframe and r.timings_ms["track"] > 0]
+    with_ba = [r for r in tracked_kfs if r.timings_ms["ba"] > 0]
+    assert len(tracked_kfs) >= 6
+    # Initialization leaves two keyframes (an even count), so the first tracked keyframe gets
+    # a BA, the next one none, and so on (no reinitialization on this stretch).
+    assert vo.counts["reinitializations"] == 0
+    assert len(with_ba) == (len(tracked_kfs) + 1) // 2
