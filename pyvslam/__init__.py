@@ -7,7 +7,7 @@ os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
 
 __version__ = "0.1.0"
 
-from .errors import PyVslamError  # noqa: E402
+from .errors import PyVslamError
 
 
 def run(*args, **kwargs):
@@ -17,4 +17,4 @@ def run(*args, **kwargs):
     return _run(*args, **kwargs)
 
 
-__all__ = ["PyVslamError", "run", "__version__"]
+__all__ = ["PyVslamError", "__version__", "run"]

@@ -24,7 +24,7 @@ import numpy as np
 from . import config as cfg
 from .errors import DatasetError, PyVslamError
 from .filters import KeypointFilter, make_filter
-from .types import Trajectory, TrackState
+from .types import TrackState, Trajectory
 
 log = logging.getLogger(__name__)
 

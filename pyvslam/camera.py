@@ -70,11 +70,11 @@ class Camera:
             v = self.fy * p[:, 1] / z + self.cy
         return np.stack([u, v], axis=1)
 
-    def scaled(self, factor: float) -> "Camera":
+    def scaled(self, factor: float) -> Camera:
         """The same camera for images resized by ``factor``."""
         return Camera(
-            width=int(round(self.width * factor)),
-            height=int(round(self.height * factor)),
+            width=round(self.width * factor),
+            height=round(self.height * factor),
             fx=self.fx * factor,
             fy=self.fy * factor,
             cx=(self.cx + 0.5) * factor - 0.5,

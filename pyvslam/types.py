@@ -69,7 +69,7 @@ class Keypoints:
     def __len__(self) -> int:
         return len(self.points_xy)
 
-    def subset(self, mask_or_index: np.ndarray) -> "Keypoints":
+    def subset(self, mask_or_index: np.ndarray) -> Keypoints:
         """The keypoints selected by a boolean mask or an index array."""
         return Keypoints(
             points_xy=self.points_xy[mask_or_index],
@@ -81,7 +81,7 @@ class Keypoints:
         )
 
     @staticmethod
-    def empty() -> "Keypoints":
+    def empty() -> Keypoints:
         return Keypoints(
             points_xy=np.zeros((0, 2), np.float32),
             sizes=np.zeros(0, np.float32),
@@ -119,7 +119,7 @@ class Trajectory:
         """(N, 3) camera centres in the world frame."""
         return self.T_world_cam[:, :3, 3]
 
-    def subset(self, mask_or_index: np.ndarray) -> "Trajectory":
+    def subset(self, mask_or_index: np.ndarray) -> Trajectory:
         return Trajectory(self.timestamps[mask_or_index], self.T_world_cam[mask_or_index])
 
     def path_length(self) -> float:

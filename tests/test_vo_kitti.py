@@ -97,7 +97,7 @@ def test_another_seed_gives_another_run_within_the_floors(kitti06):
     from pyvslam.evaluation import evaluate
 
     seq, vo, _ = kitti06
-    other, results = run_vo(seq, seed=1)
+    other, _ = run_vo(seq, seed=1)
     assert not np.array_equal(vo.trajectory().T_world_cam, other.trajectory().T_world_cam)
     assert len(other.trajectory()) == len(seq)
     assert evaluate(other.trajectory(), seq.ground_truth, align="sim3").rmse < 1.0

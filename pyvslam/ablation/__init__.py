@@ -7,8 +7,8 @@
 """
 
 from .plan import PRESETS, FilterSpec, Job, Plan, parse_filter, parse_filters, plan_from_options
-from .runner import AblationResult, ablate, execute_job, load_outcome
 from .report import write_report
+from .runner import AblationResult, ablate, execute_job, load_outcome
 
 __all__ = [
     "PRESETS", "AblationResult", "FilterSpec", "Job", "Plan", "ablate", "execute_job",
