@@ -28,9 +28,10 @@ from pyvslam.errors import CameraError, DatasetError, DownloadError, FilterError
 from pyvslam.filters import make_filter
 
 DEMO = Path(__file__).resolve().parents[1] / "data" / "demo" / "kitti07"
-N_FRAMES = 12
-ZERO, TRUNCATED, WRONG_SIZE, MISSING = 3, 4, 5, 6  # the damaged frames
-DUPLICATE = 8  # has the same timestamp as frame 7
+# The VO needs about 5 frames of parallax to initialize, so the damage comes after a clean stretch.
+N_FRAMES = 18
+ZERO, TRUNCATED, WRONG_SIZE, MISSING = 10, 11, 12, 13  # the damaged frames
+DUPLICATE = 15  # has the same timestamp as frame 14
 
 
 def make_tum_clip(folder: Path, n: int = N_FRAMES) -> list[float]:
@@ -74,7 +75,7 @@ def damaged_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("clip") / "damaged"
     damage(folder, make_tum_clip(folder))
     out = folder.parent / "out"
-    result = pyvslam.run(str(folder), out=out, config={"features.n_features": 1000})
+    result = pyvslam.run(str(folder), out=out)
     return folder, out, result
 
 
@@ -100,7 +101,7 @@ def test_damaged_run_trajectory_covers_only_readable_frames(damaged_run):
     assert len(traj) == record["frames_posed"] == result.n_posed
     readable = {round(f["timestamp"], 6) for f in record["frames"] if f["state"] != "SKIPPED"}
     assert {round(float(t), 6) for t in traj.timestamps} <= readable
-    assert result.n_posed >= 3, "the three frames before the damage should initialize and track"
+    assert result.n_posed >= 4, "the clean frames before the damage should initialize and track"
 
 
 def test_duplicated_timestamps_load_and_both_frames_are_processed(damaged_run):

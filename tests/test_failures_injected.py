@@ -20,10 +20,12 @@ from pyvslam import io as pio
 from pyvslam.errors import FilterError
 
 DEMO = Path(__file__).resolve().parents[1] / "data" / "demo" / "kitti07"
-NORMAL = list(range(8))  # demo frames 0..7 as they are
-BLACK = [8, 9]  # all-zero images
-FROZEN = [10, 11, 12]  # demo frame 10, three times
-JUMP = list(range(13, 28))  # demo frames 60..74: the camera jumps about 50 frames ahead
+# The VO waits for 1.5 degrees of parallax before it initializes (about frame 5 on this clip),
+# so the clean stretch is long enough to initialize and track before anything breaks.
+NORMAL = list(range(12))  # demo frames 0..11 as they are
+BLACK = [12, 13]  # all-zero images
+FROZEN = [14, 15, 16]  # demo frame 14, three times
+JUMP = list(range(17, 32))  # demo frames 64..78: the camera jumps about 50 frames ahead
 N_FRAMES = JUMP[-1] + 1
 TRACKED_STATES = ("OK", "RELOCALIZED", "REINITIALIZED")
 
@@ -42,7 +44,7 @@ def injected_clip(folder: Path) -> Path:
         elif i in FROZEN:
             image = demo_image(FROZEN[0])
         elif i in JUMP:
-            image = demo_image(60 + i - JUMP[0])
+            image = demo_image(64 + i - JUMP[0])
         else:
             image = demo_image(i)
         cv2.imwrite(str(folder / f"{i:06d}.png"), image)
@@ -54,8 +56,7 @@ def injected_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("injected")
     images = injected_clip(root / "images")
     out = root / "out"
-    result = pyvslam.run(images=images, camera=DEMO / "camera.yaml", out=out,
-                         config={"features.n_features": 1000})
+    result = pyvslam.run(images=images, camera=DEMO / "camera.yaml", out=out)
     return out, result
 
 
@@ -121,13 +122,12 @@ class FailingFilter:
 
 
 def test_an_error_mid_run_keeps_what_was_computed(tmp_path):
-    """A run that dies on frame 7 still writes frames 0..6 as a partial run, then re-raises."""
+    """A run that dies on frame 11 still writes frames 0..10 as a partial run, then re-raises."""
     out = tmp_path / "out"
     with pytest.raises(FilterError, match="injected failure"):
-        pyvslam.run(filter=FailingFilter(fail_on=8), out=out, max_frames=12,
-                    config={"features.n_features": 1000})
+        pyvslam.run(filter=FailingFilter(fail_on=12), out=out, max_frames=16)
     record = json.loads((out / "run.json").read_text())
-    assert record["partial"] is True and record["frames_processed"] == 7
+    assert record["partial"] is True and record["frames_processed"] == 11
     traj = pio.read_tum(out / "trajectory.tum")
     assert len(traj) == record["frames_posed"] >= 2
     assert not (out / ".lock").exists()
