@@ -108,8 +108,10 @@ def test_second_run_on_the_same_folder_is_refused_then_sigterm(tmp_path):
 
 def test_sigint_during_ablate_keeps_finished_runs(tmp_path):
     out, log = tmp_path / "abl", tmp_path / "log.txt"
-    args = ["ablate", "--seq", "demo", "--filters", "none", "--runs", "2", "--max-frames", "8",
-            "--out", str(out), "--executor", "serial", "--no-progress", *FAST]
+    # Runs long enough (40 frames, past the initialization) that the signal lands mid-run rather
+    # than after the last one, when the process may already be shutting down.
+    args = ["ablate", "--seq", "demo", "--filters", "none", "--runs", "2", "--max-frames", "40",
+            "--out", str(out), "--executor", "serial", "--no-progress"]
     proc = start(args, log, tmp_path)
     run0 = out / "runs" / "demo" / "none" / "run00"
     run1 = run0.parent / "run01"
@@ -125,8 +127,7 @@ def test_sigint_during_ablate_keeps_finished_runs(tmp_path):
     assert len(pio.read_tum(run1 / "trajectory.tum")) == record["frames_posed"]
     assert not (out / ".lock").exists() and not (run1 / ".lock").exists()
     # A resume would run exactly the interrupted run: the finished one is kept as it was.
-    plan = plan_from_options(sequences=["demo"], filters=["none"], runs=2, max_frames=8,
-                             config={"features.n_features": "800"})
+    plan = plan_from_options(sequences=["demo"], filters=["none"], runs=2, max_frames=40)
     outcomes = ablate(plan, out, run_nothing=True, report=False).outcomes
     assert outcomes[0]["status"] == "ok" and outcomes[1] is None
 
