@@ -11,10 +11,11 @@ import pytest
 from semantic_filter.yolo_onnx import DEFAULT_MODEL, ModelLoadError, YoloFilter, load_model
 
 FIXTURE = Path(__file__).parent / "fixtures" / "yolo" / "ultralytics_boxes.json"
-# The threshold the fixture was recorded at; the shipped model is barely trained (see
-# MODEL_CARD.md: its best scores are ~0.003), so it is far below the filter's default 0.25.
+# The threshold the fixture was recorded at (the filter's default 0.25).
 CONF = json.loads(FIXTURE.read_text())["conf"]
-MARGIN = 0.25 * CONF  # boxes this close to the threshold may fall either side between runtimes
+# Torch and onnxruntime scores differ by ~1e-5; a box within this of the threshold may still fall
+# either side (and, through NMS, let a neighbour through), so only surer boxes must match.
+MARGIN = 0.02
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +30,16 @@ def test_shipped_model_describes_itself():
     assert info.imgsz == 320
     assert info.names == {i: f"class{i + 1}" for i in range(6)}
     assert info.meta["nc"] == "6" and info.meta["l"] == "16" and info.meta["th"] == "0.25"
+    assert info.tiles == "short_side" and info.meta["max_iou"] == "0.15"
     assert DEFAULT_MODEL.stat().st_size < 15 * 2**20
+
+
+def crop(image: np.ndarray, tile) -> np.ndarray:
+    """The network input of one fixture record: a tile ``(x0, y0, side)`` of the frame, or all."""
+    if tile is None:
+        return image
+    x0, y0, side = tile
+    return image[y0 : y0 + side, x0 : x0 + side]
 
 
 def match(ref_xyxy, ref_cls, ours_xyxy, ours_cls):
@@ -41,11 +51,6 @@ def match(ref_xyxy, ref_cls, ours_xyxy, ours_cls):
     return np.asarray(worst)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="shipped model is barely trained (scores ~0.003): near-tied boxes flip under NMS between "
-    "torch and onnxruntime; passes once a trained model is shipped (MODEL_CARD.md)",
-)
 def test_onnxruntime_agrees_with_recorded_ultralytics_boxes(shared_data):
     from pyvslam.datasets import open_sequence
 
@@ -53,8 +58,8 @@ def test_onnxruntime_agrees_with_recorded_ultralytics_boxes(shared_data):
     flt = YoloFilter(conf=doc["conf"], iou=doc["iou"])
     compared = 0
     for rec in doc["frames"]:
-        image = open_sequence(rec["seq"], data_root=shared_data).frame(rec["frame"]).image
-        det = flt.detector(image)
+        frame = open_sequence(rec["seq"], data_root=shared_data).frame(rec["frame"]).image
+        det = flt.detector(crop(frame, rec.get("tile")))
         ref_xyxy, ref_conf = np.array(rec["xyxy"]).reshape(-1, 4), np.array(rec["conf"])
         ref_cls = np.array(rec["cls"], dtype=np.int64)
         sure = ref_conf >= doc["conf"] + MARGIN
@@ -75,7 +80,7 @@ def test_keep_drops_exactly_the_points_inside_dropped_boxes(kitti):
     kept = flt.keep(image, pts, sizes)
     assert kept.dtype == np.bool_ and kept.shape == (3000,)
     assert np.array_equal(image, before_img) and np.array_equal(pts, before_pts)
-    boxes = flt.detector(image)
+    boxes = flt.detector.detect_frame(image)
     inside = np.zeros(3000, bool)
     for (x1, y1, x2, y2), c in zip(boxes.xyxy, boxes.cls):
         if c in (4, 5):  # YOLO ids of paper classes 5 and 6
@@ -95,14 +100,43 @@ def test_keep_drops_exactly_the_points_inside_dropped_boxes(kitti):
 def test_every_k_reuses_the_mask(kitti):
     flt = YoloFilter(every=3)
     calls = []
-    real = flt.detector.__call__
-    flt.detector = lambda img: calls.append(1) or real(img)  # count network runs
+    real = flt.detector.detect_frame
+    flt.detector.detect_frame = lambda img: calls.append(1) or real(img)  # count detections
     pts = np.array([[600.0, 200.0]], np.float32)
     for i in range(7):
         image = kitti.frame(i).image
         flt.keep(image, pts, np.ones(1, np.float32))
         flt.detection_mask(image)  # the same frame again: no new run
     assert len(calls) == 3  # frames 0, 3, 6
+
+
+def test_a_frame_is_detected_tile_by_tile(kitti):
+    from semantic_filter.yolo_dataset import square_tiles
+
+    flt = YoloFilter()
+    assert flt.detector.info.tiles == "short_side"
+    image = kitti.frame(20).image
+    whole = flt.detector.detect_frame(image)
+    tiles = square_tiles(1226, 370)
+    parts = [flt.detector(crop(image, t)) for t in tiles]
+    assert len(whole) == sum(len(p) for p in parts) > 0
+    at = 0
+    for (x0, y0, side), part in zip(tiles, parts):
+        got = whole.xyxy[at : at + len(part)]
+        assert np.allclose(got - [x0, y0, x0, y0], part.xyxy)  # shifted into frame pixels
+        assert (got[:, [0, 2]] >= x0).all() and (got[:, [0, 2]] <= x0 + side).all()
+        assert np.array_equal(whole.cls[at : at + len(part)], part.cls)
+        at += len(part)
+
+
+def test_an_unknown_tiling_is_refused(kitti):
+    import dataclasses
+
+    flt = YoloFilter()
+    meta = {**flt.detector.info.meta, "tiles": "grid3x3"}
+    flt.detector.info = dataclasses.replace(flt.detector.info, meta=meta)
+    with pytest.raises(ModelLoadError, match="tiles='grid3x3'"):
+        flt.detector.detect_frame(kitti.frame(0).image)
 
 
 def test_from_args_and_errors(tmp_path):

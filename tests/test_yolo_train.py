@@ -75,3 +75,4 @@ def test_train_validate_export_make_no_network_connection(tmp_path):
     assert info.names == {0: "class1", 1: "class2"}
     assert info.imgsz == 64
     assert info.meta["nc"] == "2" and info.meta["l"] == "16" and info.meta["grouping"] == "eq11"
+    assert info.tiles == "none"  # trained on whole images: frames are not cut

@@ -18,35 +18,33 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="shipped model is barely trained (scores ~0.003): near-tied boxes flip under NMS between "
-    "torch and onnxruntime; passes once a trained model is shipped (MODEL_CARD.md)",
-)
 def test_same_boxes_as_ultralytics_predict(shared_data, tmp_path):
     from semantic_filter.yolo_train import offline_environment
 
     offline_environment(tmp_path)
-    from pyvslam.datasets import open_sequence
     from ultralytics import YOLO
 
+    from pyvslam.datasets import open_sequence
+    from semantic_filter.yolo_dataset import square_tiles
     from semantic_filter.yolo_onnx import DEFAULT_MODEL, YoloFilter
 
-    from .test_yolo_onnx import CONF, MARGIN, match
+    from .test_yolo_onnx import CONF, MARGIN, crop, match
 
     reference = YOLO(str(DEFAULT_MODEL), task="detect")
     flt = YoloFilter(conf=CONF, iou=0.7)
     compared = 0
     for name, index in (("KITTI/07", 40), ("KITTI/06", 5), ("TUM/fr2_desk_sparse", 3)):
-        gray = open_sequence(name, data_root=shared_data).frame(index).image
-        res = reference.predict(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), imgsz=320, conf=CONF,
-                                iou=0.7, device="cpu", verbose=False)[0]
-        ref_xyxy, ref_conf = res.boxes.xyxy.numpy(), res.boxes.conf.numpy()
-        ref_cls = res.boxes.cls.numpy().astype(np.int64)
-        det = flt.detector(gray)
-        sure = ref_conf >= CONF + MARGIN
-        assert (match(ref_xyxy[sure], ref_cls[sure], det.xyxy, det.cls) <= 1.0).all(), name
-        ours = det.conf >= CONF + MARGIN
-        assert (match(det.xyxy[ours], det.cls[ours], ref_xyxy, ref_cls) <= 1.0).all(), name
-        compared += int(sure.sum())
+        frame = open_sequence(name, data_root=shared_data).frame(index).image
+        for tile in square_tiles(frame.shape[1], frame.shape[0]):  # the model sees tiles
+            gray = np.ascontiguousarray(crop(frame, tile))
+            res = reference.predict(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), imgsz=320, conf=CONF,
+                                    iou=0.7, device="cpu", verbose=False)[0]
+            ref_xyxy, ref_conf = res.boxes.xyxy.numpy(), res.boxes.conf.numpy()
+            ref_cls = res.boxes.cls.numpy().astype(np.int64)
+            det = flt.detector(gray)
+            sure = ref_conf >= CONF + MARGIN
+            assert (match(ref_xyxy[sure], ref_cls[sure], det.xyxy, det.cls) <= 1.0).all(), name
+            ours = det.conf >= CONF + MARGIN
+            assert (match(det.xyxy[ours], det.cls[ours], ref_xyxy, ref_cls) <= 1.0).all(), name
+            compared += int(sure.sum())
     assert compared >= 10
