@@ -28,21 +28,18 @@ class OrbExtractor:
 
     def __init__(self, config: FeatureConfig) -> None:
         self.config = config
-        self._orb = cv2.ORB_create(
-            nfeatures=config.n_features * config.oversample,
-            scaleFactor=config.scale_factor,
-            nlevels=config.n_levels,
-            edgeThreshold=config.edge_threshold,
+        self._orb = self._make_orb(config.fast_threshold)
+        self._orb_low = self._make_orb(config.min_fast_threshold)  # for low-contrast images
+
+    def _make_orb(self, fast_threshold: int) -> cv2.ORB:
+        c = self.config
+        return cv2.ORB_create(
+            nfeatures=c.n_features * c.oversample,
+            scaleFactor=c.scale_factor,
+            nlevels=c.n_levels,
+            edgeThreshold=c.edge_threshold,
             patchSize=31,
-            fastThreshold=config.fast_threshold,
-        )
-        self._orb_low = cv2.ORB_create(
-            nfeatures=config.n_features * config.oversample,
-            scaleFactor=config.scale_factor,
-            nlevels=config.n_levels,
-            edgeThreshold=config.edge_threshold,
-            patchSize=31,
-            fastThreshold=config.min_fast_threshold,
+            fastThreshold=fast_threshold,
         )
 
     def detect(self, image: np.ndarray, mask: np.ndarray | None = None) -> Keypoints:
