@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import pytest
 
+import pyvslam
 from pyvslam.api import resolve_config
 from pyvslam.config import VOConfig, load_yaml, override
 from pyvslam.configs import PRESETS_DIR, load_config_source, preset_names
+from pyvslam.datasets import open_sequence
 from pyvslam.errors import ConfigError
 
 
@@ -88,3 +90,16 @@ def test_bundle_adjustment_every_second_keyframe(shared_data):
     # a BA, the next one none, and so on (no reinitialization on this stretch).
     assert vo.counts["reinitializations"] == 0
     assert len(with_ba) == (len(tracked_kfs) + 1) // 2
+
+
+def test_realtime_vga_preset_tracks_a_synthetic_640x480_sweep(tmp_path):
+    from pyvslam.datasets.synth import render
+    from pyvslam.evaluation import evaluate
+
+    assert "realtime_vga" in preset_names()
+    folder = render(tmp_path / "sweep", preset="sweep", frames=60, seed=0)
+    result = pyvslam.run(str(folder), config="realtime_vga", write=False)
+    gt = open_sequence(str(folder)).ground_truth
+    ate = evaluate(result.trajectory, gt, align="sim3")
+    assert len(result.trajectory) >= 0.9 * 60
+    assert ate.rmse < 0.01 * gt.path_length()
