@@ -316,7 +316,12 @@ def ggcm_e_at(
         return np.zeros(0, dtype=np.int64)
     from ._kernels import counts_at_corners
 
+    # Keypoints of neighbouring pyramid levels often round to the same centre (about one in
+    # six of 2000 ORB keypoints on a KITTI frame): each distinct patch is computed once.
+    keys = corners[:, 0] * padded.shape[1] + corners[:, 1]
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     starts, sizes = split_bounds(n, side)
-    return counts_at_corners(
-        padded, corners, starts, sizes, int(l), float(th), _intensity_table(int(l))
+    counts = counts_at_corners(
+        padded, corners[first], starts, sizes, int(l), float(th), _intensity_table(int(l))
     )
+    return counts[inverse.reshape(-1)]

@@ -113,6 +113,21 @@ def test_ggcm_e_at_equals_ggcm_e_of_extracted_patches():
     assert np.array_equal(ggcm_e_at(bgr, pts), at)
 
 
+def test_ggcm_e_at_with_keypoints_sharing_a_centre():
+    """Each distinct patch is computed once; every keypoint still gets its own patch's count."""
+    img = cv2.GaussianBlur(noise((120, 160), seed=8), (0, 0), 1.5)
+    img[:, :50] = 200
+    rng = np.random.default_rng(9)
+    base = rng.uniform([0, 0], [159.4, 119.4], (40, 2))
+    # exact repeats, and points that round to the same centre, in shuffled order
+    pts = np.concatenate([base, base, base + rng.uniform(-0.4, 0.4, base.shape)])
+    pts = np.clip(pts[rng.permutation(len(pts))], 0, [159.4, 119.4]).astype(np.float32)
+    at = ggcm_e_at(img, pts)
+    assert np.array_equal(at, ggcm_e(extract_patches(img, pts), method="reference"))
+    assert len(np.unique(np.rint(pts), axis=0)) < len(pts) // 2
+    assert len(np.unique(at)) >= 3
+
+
 def test_empty_inputs():
     assert ggcm_e(np.zeros((0, 33, 33), np.uint8)).shape == (0,)
     assert ggcm_e_at(noise((50, 50)), np.zeros((0, 2), np.float32)).shape == (0,)

@@ -40,7 +40,17 @@ def mixed_patches(count: int, n: int, seed: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "l, n, th", [(16, 33, 0.25), (9, 33, 0.2), (25, 31, 0.3), (16, 20, 0.25), (16, 9, 0.5)]
+    "l, n, th",
+    [
+        (16, 33, 0.25),
+        (9, 33, 0.2),
+        (25, 31, 0.3),  # more than 16 levels: F counted in an array
+        (16, 20, 0.25),
+        (16, 9, 0.5),
+        (9, 50, 0.25),  # region rows of 17 pixels: F counted in an array, 32-bit joint counts
+        (16, 64, 0.25),  # rows of exactly 16 pixels, one past the packed counters' limit
+        (16, 60, 0.25),  # rows of exactly 15 pixels, the packed counters' limit
+    ],
 )
 def test_fast_and_numpy_equal_reference_on_random_patches(l, n, th):
     patches = mixed_patches(400, n, seed=l + n)
