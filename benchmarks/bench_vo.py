@@ -4,7 +4,8 @@ Usage:
     python benchmarks/bench_vo.py KITTI/07 [--data-root ../shared/data] [--frames N] [--no-ba]
     python benchmarks/bench_vo.py --synth drive --frames 1000 --rss
     python benchmarks/bench_vo.py path/to/rendered/synth/folder
-    python benchmarks/bench_vo.py KITTI/07 --config realtime --prefetch
+    python benchmarks/bench_vo.py KITTI/07 --config realtime
+    python benchmarks/bench_vo.py KITTI/07 --set features.frontend_thread=false   # one thread
 
 CPU time per frame (time.process_time, all threads of this process: OpenCV may use two) is
 printed next to wall-clock frames/s, since on a shared machine the wall clock also measures the
@@ -14,19 +15,19 @@ other jobs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import resource
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from pyvslam.config import VOConfig, override
 from pyvslam.configs import load_config_source
-from pyvslam.odometry import STAGES, VisualOdometry
+from pyvslam.odometry import STAGES, VisualOdometry, prepared_frames
 from pyvslam.types import TrackState
 
 
@@ -67,7 +68,6 @@ def main() -> None:
     ap.add_argument("--rss", action="store_true", help="print resident memory every 100 frames")
     ap.add_argument("--config", default=None, help="a preset name (realtime) or a YAML file")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides key=value")
-    ap.add_argument("--prefetch", action="store_true", help="decode the next image in a thread")
     ap.add_argument("-v", action="store_true")
     args = ap.parse_args()
     logging.basicConfig(level=logging.DEBUG if args.v else logging.WARNING)
@@ -81,19 +81,16 @@ def main() -> None:
     n = min(len(seq), args.frames) if args.frames else len(seq)
     results, t_read = [], 0.0
     t_start, cpu_start = time.perf_counter(), time.process_time()
-    # --prefetch decodes frame i+1 in a thread while frame i is processed (PNG decoding and
-    # OpenCV release the GIL); "read" is then the time spent waiting for the decoder.
-    pool = ThreadPoolExecutor(1) if args.prefetch else None
-    ahead = pool.submit(seq.frame, 0) if pool else None
-    for i in range(n):
-        t0 = time.perf_counter()
-        frame = ahead.result() if pool else seq.frame(i)
-        if pool and i + 1 < n:
-            ahead = pool.submit(seq.frame, i + 1)
-        t_read += time.perf_counter() - t0
-        results.append(vo.process(frame))
-        if args.rss and (i + 1) % 100 == 0:
-            print(f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}")
+    # As `pyvslam run`: frames are read, detected and filtered in a worker thread ahead of the
+    # tracking (features.frontend_thread, on by default; --set features.frontend_thread=false
+    # for one thread). "read" is the decoding time, spent in whichever thread decodes.
+    frames = prepared_frames(vo, seq.frame, range(n), threaded=cfg.features.frontend_thread)
+    with contextlib.closing(frames):
+        for i, prepared in frames:
+            t_read += prepared.read_ms / 1000
+            results.append(vo.process(prepared))
+            if args.rss and (i + 1) % 100 == 0:
+                print(f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}")
     wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
     report(seq, vo, results, wall, t_read, n)
     print(f"cpu {1000 * cpu / n:.1f} ms per frame, load average {os.getloadavg()[0]:.2f}")

@@ -238,12 +238,16 @@ class _RunState:
     def process_all(self, progress: bool) -> None:
         from tqdm import tqdm
 
+        from .odometry import prepared_frames
+
         bar = tqdm(total=self.n_total, disable=not progress, unit="frame", dynamic_ncols=True,
                    desc=self.sequence.name)
         start = time.perf_counter()
+        frames = prepared_frames(self.vo, self.sequence.frame, range(self.n_total),
+                                 threaded=self.config.features.frontend_thread)
         try:
-            for index in range(self.n_total):
-                self._process_one(index)
+            for index, prepared in frames:
+                self._process_one(index, prepared)
                 self.seconds = time.perf_counter() - start
                 last = self.records[-1]
                 bar.set_postfix(fps=f"{len(self.records) / max(self.seconds, 1e-9):.1f}",
@@ -252,18 +256,17 @@ class _RunState:
                 if self.folder is not None and (index + 1) % CHECKPOINT_EVERY == 0:
                     self.write(partial=True, with_eval=False)
         finally:
+            frames.close()  # stops the front-end thread (after its current frame)
             bar.close()
 
-    def _process_one(self, index: int) -> None:
-        try:
-            frame = self.sequence.frame(index)
-        except DatasetError as exc:
+    def _process_one(self, index: int, prepared: Any) -> None:
+        if isinstance(prepared, DatasetError):
             # A corrupt or missing image is counted and skipped, not fatal.
-            log.warning("skipping frame %d: %s", index, exc)
+            log.warning("skipping frame %d: %s", index, prepared)
             ts = float(self.sequence.timestamps[index])
-            self.records.append(_skipped_record(index, ts, str(exc)))
+            self.records.append(_skipped_record(index, ts, str(prepared)))
             return
-        self.records.append(_frame_record(self.vo.process(frame)))
+        self.records.append(_frame_record(self.vo.process(prepared)))
 
     def counts(self) -> dict[str, int]:
         out = {state.name: 0 for state in TrackState}

@@ -30,6 +30,7 @@ class FeatureConfig:
     fill_empty_cells: bool = False  # second, low-threshold pass in cells left without corners
     use_detection_mask: bool = False  # ask the filter where to detect, when it can say
     min_keypoints: int = 50  # fewer after the filter: the frame cannot be tracked
+    frontend_thread: bool = True  # read, detect and filter the next frames in a worker thread
 
 
 @dataclasses.dataclass(frozen=True)

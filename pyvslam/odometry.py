@@ -9,8 +9,13 @@ adjustment corrections carry over to them in :meth:`VisualOdometry.trajectory`.
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import logging
 import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -19,6 +24,7 @@ import numpy as np
 from .backend.window import local_bundle_adjustment
 from .camera import Camera
 from .config import VOConfig
+from .errors import DatasetError
 from .filters import KeypointFilter, validate_detection_mask, validate_keep_mask
 from .frontend.features import OrbExtractor
 from .frontend.initializer import TwoViewResult, initialize_two_view
@@ -56,6 +62,20 @@ class FrameResult:
     is_keyframe: bool
     timings_ms: dict[str, float]  # keys: detect, filter, track, map, ba
     filter_stats: dict | None
+
+
+@dataclass(frozen=True)
+class PreparedFrame:
+    """One frame after the front end (:meth:`VisualOdometry.prepare`), ready for tracking."""
+
+    frame: Frame
+    keypoints: Keypoints  # after the filter
+    uv: np.ndarray  # (N, 2) undistorted pixel coordinates of the keypoints
+    n_detected: int  # before the filter
+    filter_stats: dict | None
+    detect_ms: float
+    filter_ms: float
+    read_ms: float = 0.0  # set by prepared_frames: decoding the image
 
 
 @dataclass
@@ -124,17 +144,32 @@ class VisualOdometry:
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
 
     # ---- per frame ----------------------------------------------------------------------
-    def process(self, frame: Frame) -> FrameResult:
-        """Estimate the pose of one frame; never raises for an expected per-frame failure."""
-        timings = dict.fromkeys(STAGES, 0.0)
+    def prepare(self, frame: Frame) -> PreparedFrame:
+        """The front end of one frame: detect, filter, undistort.
+
+        It reads only the image (and the filter's own state), never the map, so
+        :func:`prepared_frames` can run it in a worker thread a frame or two ahead of
+        :meth:`process`; called in frame order, it gives the same result in any thread.
+        """
         t0 = time.perf_counter()
         kps = self._detect(frame.image)
-        timings["detect"] = _ms(t0)
+        detect_ms = _ms(t0)
         n_detected = len(kps)
         t0 = time.perf_counter()
         kps, stats = self._filter(frame.image, kps)
-        timings["filter"] = _ms(t0)
+        filter_ms = _ms(t0)
         uv = self.camera.undistort_points(kps.points_xy)
+        return PreparedFrame(frame, kps, uv, n_detected, stats, detect_ms, filter_ms)
+
+    def process(self, frame: Frame | PreparedFrame) -> FrameResult:
+        """Estimate the pose of one frame; never raises for an expected per-frame failure.
+
+        ``frame`` is a :class:`~pyvslam.types.Frame`, or what :meth:`prepare` made of it.
+        """
+        prep = frame if isinstance(frame, PreparedFrame) else self.prepare(frame)
+        frame, kps, uv = prep.frame, prep.keypoints, prep.uv
+        timings = dict.fromkeys(STAGES, 0.0)
+        timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
         if len(kps) < self.config.features.min_keypoints:
             out = _Outcome(TrackState.NOT_INITIALIZED if self.map is None else TrackState.LOST)
             if self.map is not None:
@@ -151,14 +186,14 @@ class VisualOdometry:
             timestamp=frame.timestamp,
             state=out.state,
             T_world_cam=out.T_world_cam,
-            n_keypoints=n_detected,
+            n_keypoints=prep.n_detected,
             n_kept=len(kps),
             n_matches=out.n_matches,
             n_inliers=out.n_inliers,
             n_map_points=self.map.n_points if self.map is not None else 0,
             is_keyframe=out.is_keyframe,
             timings_ms=timings,
-            filter_stats=stats,
+            filter_stats=prep.filter_stats,
         )
 
     def _detect(self, image: np.ndarray) -> Keypoints:
@@ -388,6 +423,63 @@ class VisualOdometry:
         if self.map is None:
             return np.zeros((0, 3))
         return self.map.xyz[self.map.point_ids()].copy()
+
+
+def prepared_frames(
+    vo: VisualOdometry,
+    read: Callable[[int], Frame],
+    indices: Iterable[int],
+    threaded: bool = True,
+    ahead: int = 3,
+) -> Iterator[tuple[int, PreparedFrame | DatasetError]]:
+    """``(index, vo.prepare(read(index)))`` for each index, in order.
+
+    With ``threaded``, two worker threads run up to ``ahead`` frames in front of the caller:
+    one decodes the images, one detects and filters them, while the caller tracks the current
+    frame. OpenCV's decoding and ORB detection release the GIL, so on two cores most of the
+    front end runs beside the tracking. Each worker handles its frames one at a time and in
+    order, so the results are those of the plain loop (tested). A frame that cannot be read
+    yields its :class:`DatasetError` in place of a prepared frame; any other error is raised
+    when its frame's turn comes. Close the iterator (``contextlib.closing``) to stop the
+    workers early.
+    """
+
+    def timed_read(index: int) -> tuple[Frame | DatasetError, float]:
+        t0 = time.perf_counter()
+        try:
+            return read(index), _ms(t0)
+        except DatasetError as exc:
+            return exc, _ms(t0)
+
+    def prepare(index: int, got: tuple[Frame | DatasetError, float]):
+        frame, read_ms = got
+        if isinstance(frame, DatasetError):
+            return index, frame
+        return index, dataclasses.replace(vo.prepare(frame), read_ms=read_ms)
+
+    todo = iter(indices)
+    if not threaded:
+        for index in todo:
+            yield prepare(index, timed_read(index))
+        return
+    readers = ThreadPoolExecutor(1, thread_name_prefix="pyvslam-read")
+    detectors = ThreadPoolExecutor(1, thread_name_prefix="pyvslam-detect")
+
+    def submit(index: int) -> Future:
+        reading = readers.submit(timed_read, index)
+        return detectors.submit(lambda: prepare(index, reading.result()))
+
+    try:
+        pending = deque(submit(i) for i in itertools.islice(todo, max(ahead, 1)))
+        while pending:
+            done = pending.popleft().result()
+            following = next(todo, None)
+            if following is not None:
+                pending.append(submit(following))
+            yield done
+    finally:
+        detectors.shutdown(wait=True, cancel_futures=True)
+        readers.shutdown(wait=True, cancel_futures=True)
 
 
 def _ms(t0: float) -> float:
