@@ -90,7 +90,9 @@ def main() -> None:
             t_read += prepared.read_ms / 1000
             results.append(vo.process(prepared))
             if args.rss and (i + 1) % 100 == 0:
-                print(f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}")
+                print(
+                    f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}"
+                )
     wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
     report(seq, vo, results, wall, t_read, n)
     print(f"cpu {1000 * cpu / n:.1f} ms per frame, load average {os.getloadavg()[0]:.2f}")
