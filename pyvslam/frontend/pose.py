@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ._kernels import pose_normal_equations
+
 CHI2_2DOF = 5.991
 
 
@@ -51,32 +53,18 @@ def _gauss_newton(
     huber: bool,
     iterations: int,
 ) -> np.ndarray:
-    fx, fy = K[0, 0], K[1, 1]
-    delta = np.sqrt(CHI2_2DOF)
+    """Gauss-Newton on the pose alone; the normal equations are summed by a compiled loop."""
+    delta = np.sqrt(CHI2_2DOF) if huber else 0.0
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    uv = np.ascontiguousarray(uv, dtype=np.float64)
+    inv_sigma2 = np.ascontiguousarray(inv_sigma2, dtype=np.float64)
+    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
     T = T.copy()
     for _ in range(iterations):
-        pc = X @ T[:3, :3].T + T[:3, 3]
-        x, y, z = pc[:, 0], pc[:, 1], np.maximum(pc[:, 2], 1e-6)
-        r = np.stack([fx * x / z + K[0, 2] - uv[:, 0], fy * y / z + K[1, 2] - uv[:, 1]], axis=1)
-        e = np.sqrt(np.sum(r * r, axis=1) * inv_sigma2)
-        w = inv_sigma2 * (np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)) if huber else 1.0)
-        iz, iz2 = 1.0 / z, 1.0 / (z * z)
-        J = np.zeros((len(X), 2, 6))
-        # d(pixel)/d(xi) for a left perturbation xi = (omega, v): d p = -[p]x omega + v.
-        J[:, 0, 0] = -fx * x * y * iz2
-        J[:, 0, 1] = fx * (1 + x * x * iz2)
-        J[:, 0, 2] = -fx * y * iz
-        J[:, 0, 3] = fx * iz
-        J[:, 0, 5] = -fx * x * iz2
-        J[:, 1, 0] = -fy * (1 + y * y * iz2)
-        J[:, 1, 1] = fy * x * y * iz2
-        J[:, 1, 2] = fy * x * iz
-        J[:, 1, 4] = fy * iz
-        J[:, 1, 5] = -fy * y * iz2
-        Jf = J.reshape(-1, 6)
-        Jw = (J * np.broadcast_to(w, len(X))[:, None, None]).reshape(-1, 6)
-        H = Jw.T @ Jf
-        g = Jw.T @ r.reshape(-1)
+        H, g = pose_normal_equations(
+            np.ascontiguousarray(T[:3, :3]), T[:3, 3].copy(), X, uv, inv_sigma2,
+            fx, fy, cx, cy, delta,
+        )  # fmt: skip
         try:
             xi = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
         except np.linalg.LinAlgError:
