@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from . import config as cfg
-from .errors import DatasetError, PyVslamError
+from .errors import DatasetError, PyVslamError, interrupt_in_chain
 from .filters import KeypointFilter, make_filter
 from .types import TrackState, Trajectory
 
@@ -209,14 +209,18 @@ def run(
         with _sigterm_as_interrupt():
             state.process_all(progress)
         return state.finish(partial=False)
-    except BaseException:
+    except BaseException as exc:
         # Interrupted or failed: keep what was computed, marked partial, then re-raise.
         try:
             state.finish(partial=True)
-        except PyVslamError as exc:  # a known cause (a full disk): one line, no traceback
-            log.error("could not write the partial results: %s", exc)
+        except PyVslamError as save_exc:  # a known cause (a full disk): one line, no traceback
+            log.error("could not write the partial results: %s", save_exc)
         except Exception:  # the original error matters more than a failure to save
             log.exception("could not write the partial results")
+        interrupt = interrupt_in_chain(exc)
+        if interrupt is not None and interrupt is not exc:
+            # the signal landed inside compiled code, which reported it as another error
+            raise KeyboardInterrupt(*interrupt.args) from exc
         raise
     finally:
         if folder is not None:

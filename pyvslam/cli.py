@@ -14,7 +14,7 @@ import os
 import signal
 import sys
 
-from .errors import PyVslamError
+from .errors import PyVslamError, interrupt_in_chain
 
 COMMANDS = ("run", "eval", "datasets", "download", "synth", "ablate")
 
@@ -66,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except Exception as exc:
+        if interrupt_in_chain(exc) is None:
+            raise
+        # Ctrl-C or SIGTERM inside compiled code, reported as another error: still an interrupt.
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

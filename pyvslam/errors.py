@@ -55,3 +55,20 @@ class OutputError(PyVslamError):
 def where(path: object, line: int | None = None) -> str:
     """Format a location for an error message: ``path`` or ``path:line``."""
     return f"{path}:{line}" if line is not None else f"{path}"
+
+
+def interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt behind ``exc``, if ``exc`` is one or was caused by one.
+
+    Ctrl-C or SIGTERM raises KeyboardInterrupt wherever the main thread is. When that is a
+    Python callback inside compiled code (numba calls back into Python to rebuild some
+    objects), the compiled function reports it as a SystemError whose cause is the interrupt;
+    this finds the interrupt again so the run still ends as interrupted.
+    """
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None

@@ -209,3 +209,37 @@ def test_disk_full_during_the_run_is_one_line_and_leaves_no_truncated_file(
     assert err[-1].startswith("error: cannot write") and "No space left on device" in err[-1]
     assert not any("Traceback" in line for line in err), "a known error needs no traceback"
     assert sorted(os.listdir(out)) == [], "no file (not even a temporary one) may remain"
+
+
+class _InterruptInsideCompiledCode:
+    """On its 6th frame, fails the way a numba function does when Ctrl-C lands in a Python
+    callback it made: a SystemError whose cause is the KeyboardInterrupt."""
+
+    name = "interrupt_in_numba"
+
+    def __init__(self):
+        self.calls = 0
+
+    def keep(self, image, points_xy, sizes):
+        self.calls += 1
+        if self.calls == 6:
+            try:
+                raise KeyboardInterrupt("signal 15")
+            except KeyboardInterrupt as exc:
+                raise SystemError("CPUDispatcher returned a result with an exception set") from exc
+        return np.ones(len(points_xy), bool)
+
+
+def test_interrupt_reported_as_another_error_still_ends_as_interrupted(tmp_path):
+    import pyvslam
+    from pyvslam.errors import interrupt_in_chain
+
+    with pytest.raises(KeyboardInterrupt, match="signal 15"):
+        pyvslam.run(None, filter=_InterruptInsideCompiledCode(), out=tmp_path / "out",
+                    max_frames=20)
+    record = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert record["partial"] is True and record["frames_processed"] == 5
+    try:
+        raise ValueError("plain failure")
+    except ValueError as exc:
+        assert interrupt_in_chain(exc) is None
