@@ -260,7 +260,7 @@ class _RunState:
                 if self.folder is not None and (index + 1) % CHECKPOINT_EVERY == 0:
                     self.write(partial=True, with_eval=False)
         finally:
-            frames.close()  # stops the front-end thread (after its current frame)
+            frames.close()  # stops the front-end threads (after their current frames)
             bar.close()
 
     def _process_one(self, index: int, prepared: Any) -> None:
