@@ -81,7 +81,7 @@ def main() -> None:
     n = min(len(seq), args.frames) if args.frames else len(seq)
     results, t_read = [], 0.0
     t_start, cpu_start = time.perf_counter(), time.process_time()
-    # As `pyvslam run`: frames are read, detected and filtered in a worker thread ahead of the
+    # As `pyvslam run`: frames are read, detected and filtered in worker threads ahead of the
     # tracking (features.frontend_thread, on by default; --set features.frontend_thread=false
     # for one thread). "read" is the decoding time, spent in whichever thread decodes.
     frames = prepared_frames(vo, seq.frame, range(n), threaded=cfg.features.frontend_thread)

@@ -1,8 +1,10 @@
 """Pose of one camera from 3-D to 2-D matches: robust Gauss-Newton and a PnP RANSAC fallback.
 
-The refinement is ORB-SLAM's motion-only bundle adjustment in numpy: a few rounds of
-Gauss-Newton with a Huber kernel, after each of which every match is classified inlier or
-outlier by its chi-square error (2 dof, 95%), so an outlier can come back if the pose moves.
+The refinement is ORB-SLAM's motion-only bundle adjustment: a few rounds of Gauss-Newton with a
+Huber kernel, after each of which every match is classified inlier or outlier by its chi-square
+error (2 dof, 95%), so an outlier can come back if the pose moves. The normal equations are
+summed point by point in a compiled loop (``_kernels.pose_normal_equations``, which also writes
+out the Jacobian).
 """
 
 from __future__ import annotations
