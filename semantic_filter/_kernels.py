@@ -33,6 +33,7 @@ Tricks that change no result:
   undecided by the F bound.
 - The joint histogram is counted in a small array, then summed and cleared cell by cell (a loop
   that vectorizes) rather than read back pixel by pixel.
+- Compiled without Python's zero-division checks (``error_model="numpy"``; see ``kernel``).
 """
 
 from __future__ import annotations
@@ -41,6 +42,11 @@ import numpy as np
 from numba import njit
 
 U = np.uint64  # offsets into the flat image are unsigned: no negative-index check per access
+
+# error_model="numpy": float division gives inf instead of raising, so numba adds no zero test
+# to each division (none here can be by zero: a region that is not constant has g_max > 0).
+# That lets the G quantization loop vectorize: about 5 % of the kernel's time.
+kernel = njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
 
 def intensity_table(levels: int) -> np.ndarray:
@@ -56,7 +62,7 @@ def intensity_table(levels: int) -> np.ndarray:
     return table
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@kernel
 def energy_limit(n_pix, th):
     """The smallest integer T with ``T / n_pix**2 >= th`` (float64 division, as the reference).
 
@@ -72,7 +78,7 @@ def energy_limit(n_pix, th):
     return t
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@kernel
 def _f_square_sum_packed(flat, base, stride, h, w, shift_row):
     """``sum_F count**2`` of a region, counted in registers (levels <= 16, rows <= 15 pixels).
 
@@ -98,7 +104,7 @@ def _f_square_sum_packed(flat, base, stride, h, w, shift_row):
     return total
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@kernel
 def _f_square_sum_counted(flat, base, stride, h, w, f_row, levels, f_hist):
     """``sum_F count**2`` of a region with an array of counts (any size, any number of levels)."""
     for i in range(h):
@@ -112,7 +118,7 @@ def _f_square_sum_counted(flat, base, stride, h, w, f_row, levels, f_hist):
     return total
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@kernel
 def _f_codes(flat, base, stride, h, w, f_row, f_code, k0, n):
     """F of a region's pixels into ``f_code``, laid out as the band (rows of n, from column k0)."""
     for i in range(h):
@@ -122,7 +128,7 @@ def _f_codes(flat, base, stride, h, w, f_row, f_code, k0, n):
             f_code[k + j] = f_row[flat[off + j]]
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@kernel
 def _band_gradients(flat, band, stride, h, n, last_col, sq):
     """gx**2 + gy**2 of every pixel of a band of h rows and n columns into ``sq`` (band layout).
 
@@ -148,7 +154,7 @@ def _band_gradients(flat, band, stride, h, n, last_col, sq):
     sq[k + n - one] = 0
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@kernel
 def _joint_square_sum(h, w, k0, n, levels, f_code, sq, cell, hist):
     """``sum_cells count**2`` of the (F, G) histogram of a region, G with the reference formula.
 
@@ -180,7 +186,7 @@ def _joint_square_sum(h, w, k0, n, levels, f_code, sq, cell, hist):
     return total
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@kernel
 def counts_at_corners(padded, corners_rc, starts, sizes, levels, th, ftab):
     """GGCM-E of the n x n patches of a padded image at (N, 2) int64 top-left (row, col) corners.
 
