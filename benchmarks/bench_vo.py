@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from pyvslam.config import VOConfig, override
+from pyvslam.errors import DatasetError
 from pyvslam.configs import load_config_source
 from pyvslam.odometry import STAGES, VisualOdometry, prepared_frames
 from pyvslam.types import TrackState
@@ -87,6 +88,8 @@ def main() -> None:
     frames = prepared_frames(vo, seq.frame, range(n), threaded=cfg.features.frontend_thread)
     with contextlib.closing(frames):
         for i, prepared in frames:
+            if isinstance(prepared, DatasetError):  # an unreadable frame stops a benchmark
+                raise prepared
             t_read += prepared.read_ms / 1000
             results.append(vo.process(prepared))
             if args.rss and (i + 1) % 100 == 0:
