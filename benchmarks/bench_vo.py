@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from pyvslam.config import VOConfig, override
-from pyvslam.errors import DatasetError
 from pyvslam.configs import load_config_source
+from pyvslam.errors import DatasetError
 from pyvslam.odometry import STAGES, VisualOdometry, prepared_frames
 from pyvslam.types import TrackState
 
