@@ -132,6 +132,7 @@ def _frame_record(res: Any) -> dict[str, Any]:
         "state": TrackState(res.state).name,
         "keypoints": res.n_keypoints,
         "kept": res.n_kept,
+        "repeated": res.n_repeated,
         "matches": res.n_matches,
         "inliers": res.n_inliers,
         "map_points": res.n_map_points,
@@ -143,7 +144,7 @@ def _frame_record(res: Any) -> dict[str, Any]:
 
 def _skipped_record(index: int, timestamp: float, error: str) -> dict[str, Any]:
     return {"index": index, "timestamp": timestamp, "state": TrackState.SKIPPED.name,
-            "keypoints": 0, "kept": 0, "matches": 0, "inliers": 0, "map_points": 0,
+            "keypoints": 0, "kept": 0, "repeated": 0, "matches": 0, "inliers": 0, "map_points": 0,
             "keyframe": False, "timings_ms": {}, "filter_stats": None, "error": error}
 
 

@@ -30,6 +30,10 @@ class FeatureConfig:
     fill_empty_cells: bool = False  # second, low-threshold pass in cells left without corners
     use_detection_mask: bool = False  # ask the filter where to detect, when it can say
     min_keypoints: int = 50  # fewer after the filter: the frame cannot be tracked
+    # Repeated texture: a keypoint whose descriptor has a twin (fewer than twin_hamming bits
+    # apart) within twin_radius_px in the same image is not used; twin_hamming 0 keeps all.
+    twin_radius_px: float = 60.0
+    twin_hamming: int = 20
     frontend_thread: bool = True  # read, detect and filter the next frames in a worker thread
 
 

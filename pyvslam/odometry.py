@@ -1,5 +1,9 @@
 """VisualOdometry: per frame, detect -> filter -> track -> map -> local bundle adjustment.
 
+Detection leaves out the keypoints of repeated texture (a near-identical twin close by, see
+:meth:`~pyvslam.frontend.features.OrbExtractor.detect_distinct`), in filtered and unfiltered
+runs alike; the filter sees the keypoints detection returns.
+
 One call of :meth:`VisualOdometry.process` per frame. Every expected failure (a black frame,
 too few features, tracking lost) becomes a :class:`~pyvslam.types.TrackState` in the returned
 :class:`FrameResult` and a count in ``counts``; only program errors (a filter returning a wrong
@@ -56,6 +60,7 @@ class FrameResult:
     T_world_cam: np.ndarray | None  # (4, 4) at the time the frame was processed
     n_keypoints: int  # detected, before the filter
     n_kept: int  # after the filter
+    n_repeated: int  # detected on repeated texture, left out before the filter
     n_matches: int
     n_inliers: int
     n_map_points: int
@@ -71,7 +76,8 @@ class PreparedFrame:
     frame: Frame
     keypoints: Keypoints  # after the filter
     uv: np.ndarray  # (N, 2) undistorted pixel coordinates of the keypoints
-    n_detected: int  # before the filter
+    n_detected: int  # before the filter (repeated texture already left out)
+    n_repeated: int  # left out as repeated texture (OrbExtractor.detect_distinct)
     filter_stats: dict | None
     detect_ms: float
     filter_ms: float
@@ -152,14 +158,14 @@ class VisualOdometry:
         :meth:`process`; called in frame order, it gives the same result in any thread.
         """
         t0 = time.perf_counter()
-        kps = self._detect(frame.image)
+        kps, n_repeated = self._detect(frame.image)
         detect_ms = _ms(t0)
         n_detected = len(kps)
         t0 = time.perf_counter()
         kps, stats = self._filter(frame.image, kps)
         filter_ms = _ms(t0)
         uv = self.camera.undistort_points(kps.points_xy)
-        return PreparedFrame(frame, kps, uv, n_detected, stats, detect_ms, filter_ms)
+        return PreparedFrame(frame, kps, uv, n_detected, n_repeated, stats, detect_ms, filter_ms)
 
     def process(self, frame: Frame | PreparedFrame) -> FrameResult:
         """Estimate the pose of one frame; never raises for an expected per-frame failure.
@@ -188,6 +194,7 @@ class VisualOdometry:
             T_world_cam=out.T_world_cam,
             n_keypoints=prep.n_detected,
             n_kept=len(kps),
+            n_repeated=prep.n_repeated,
             n_matches=out.n_matches,
             n_inliers=out.n_inliers,
             n_map_points=self.map.n_points if self.map is not None else 0,
@@ -196,7 +203,8 @@ class VisualOdometry:
             filter_stats=prep.filter_stats,
         )
 
-    def _detect(self, image: np.ndarray) -> Keypoints:
+    def _detect(self, image: np.ndarray) -> tuple[Keypoints, int]:
+        """(keypoints, how many were left out as repeated texture)."""
         mask = None
         flt = self.keypoint_filter
         if (
@@ -207,8 +215,8 @@ class VisualOdometry:
             mask = validate_detection_mask(flt, flt.detection_mask(image), image.shape)
         lo, hi, _, _ = cv2.minMaxLoc(image)
         if hi - lo < 2:  # blank frame: nothing to detect (minMaxLoc: 10x cheaper than std)
-            return Keypoints.empty()
-        return self._extractor.detect(image, mask)
+            return Keypoints.empty(), 0
+        return self._extractor.detect_distinct(image, mask)
 
     def _filter(self, image: np.ndarray, kps: Keypoints) -> tuple[Keypoints, dict | None]:
         flt = self.keypoint_filter

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 
 from pyvslam.config import FeatureConfig
-from pyvslam.frontend.features import OrbExtractor, spread_over_grid
+from pyvslam.frontend._kernels import nearest_twin
+from pyvslam.frontend.features import OrbExtractor, repeated_keypoints, spread_over_grid
+from pyvslam.types import Keypoints
 
 
 def _per_cell(points: np.ndarray, cell: int, cols: int) -> np.ndarray:
@@ -78,3 +82,86 @@ def test_grid_bounds_keypoints_per_cell_on_a_real_frame(shared_data):
 def test_blank_image_gives_no_keypoints():
     kps = OrbExtractor(FeatureConfig()).detect(np.zeros((240, 320), np.uint8))
     assert len(kps) == 0
+
+
+def _brute_force_twin(xy: np.ndarray, desc: np.ndarray, radius: float) -> np.ndarray:
+    """The nearest-twin distance by comparing every pair (the reference for the kernel)."""
+    bits = np.unpackbits(desc, axis=1).astype(np.int64)
+    ham = (bits[:, None, :] != bits[None, :, :]).sum(axis=2)
+    d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
+    ham[(d2 > radius**2) | np.eye(len(xy), dtype=bool)] = 256
+    return ham.min(axis=1)
+
+
+def _keypoints(xy: np.ndarray, desc: np.ndarray) -> Keypoints:
+    n = len(xy)
+    return Keypoints(
+        points_xy=np.asarray(xy, np.float32),
+        sizes=np.full(n, 31, np.float32),
+        octaves=np.zeros(n, np.int32),
+        angles=np.zeros(n, np.float32),
+        responses=np.ones(n, np.float32),
+        descriptors=np.asarray(desc, np.uint8),
+    )
+
+
+def test_nearest_twin_equals_all_pairs():
+    rng = np.random.default_rng(3)
+    # Few descriptor values so that close twins exist; integer pixels so that some pairs lie
+    # exactly on the radius (which counts as inside) and many share a band edge.
+    xy = rng.integers(0, 200, size=(400, 2)).astype(np.float64)
+    desc = rng.integers(0, 256, size=(6, 32), dtype=np.uint8)[rng.integers(0, 6, 400)]
+    desc[rng.random((400, 32)) < 0.05] ^= 1
+    for radius in (5.0, 20.0, 60.0, 300.0):
+        got = nearest_twin(xy[:, 0].copy(), xy[:, 1].copy(), desc, radius)
+        np.testing.assert_array_equal(got, _brute_force_twin(xy, desc, radius))
+
+
+def test_repeated_keypoints_marks_close_twins_only():
+    rng = np.random.default_rng(0)
+    desc = rng.integers(0, 256, size=(4, 32), dtype=np.uint8)
+    desc[1] = desc[0]
+    desc[1, 0] ^= 0b111  # 3 bits from keypoint 0
+    desc[3] = desc[2]  # identical to keypoint 2, but 100 px away
+    xy = np.array([[10, 10], [40, 50], [200, 10], [300, 10]], np.float64)
+    kps = _keypoints(xy, desc)
+    np.testing.assert_array_equal(repeated_keypoints(kps, 60, 20), [True, True, False, False])
+    np.testing.assert_array_equal(repeated_keypoints(kps, 120, 20), [True, True, True, True])
+    np.testing.assert_array_equal(repeated_keypoints(kps, 60, 3), [False] * 4)  # 3 is not < 3
+    assert not repeated_keypoints(kps, 120, 0).any()  # 0 bits: the check is off
+    assert len(repeated_keypoints(kps.subset(np.zeros(4, bool)), 60, 20)) == 0
+
+
+def test_tiles_repeat_and_a_photo_does_not():
+    """ORB on a tiled image: most keypoints have twins; on the demo KITTI frame, few."""
+    tile = np.random.default_rng(1).integers(0, 256, size=(8, 8)).astype(np.uint8)
+    tile = cv2.resize(tile, (24, 24), interpolation=cv2.INTER_NEAREST)
+    tiled = np.tile(tile, (20, 27))[:480, :640]
+    cfg = FeatureConfig()
+    kps = OrbExtractor(cfg).detect(tiled)
+    tiles = repeated_keypoints(kps, cfg.twin_radius_px, cfg.twin_hamming).mean()
+    from pyvslam.datasets import open_sequence
+
+    photo = OrbExtractor(cfg).detect(open_sequence("demo").frame(0).image)
+    street = repeated_keypoints(photo, cfg.twin_radius_px, cfg.twin_hamming).mean()
+    assert len(kps) > 500 and tiles > 0.8
+    assert street < 0.1
+
+
+def test_detect_distinct_leaves_out_twins_and_refills_the_budget():
+    from pyvslam.datasets import open_sequence
+
+    cfg = FeatureConfig()
+    image = open_sequence("demo").frame(0).image
+    plain = OrbExtractor(cfg).detect(image)
+    kps, n_repeated = OrbExtractor(cfg).detect_distinct(image)
+    first_choice = repeated_keypoints(plain, cfg.twin_radius_px, cfg.twin_hamming)
+    assert n_repeated >= first_choice.sum() > 0  # twins among the spare ones count too
+    # the next candidates took the repeated ones' places (those with twins of their own did not)
+    assert cfg.n_features - first_choice.sum() < len(kps) <= cfg.n_features
+    assert len(kps) == cfg.n_features + first_choice.sum() - n_repeated
+    assert not repeated_keypoints(kps, cfg.twin_radius_px, cfg.twin_hamming).any()
+    off = dataclasses.replace(cfg, twin_hamming=0)
+    same, none = OrbExtractor(off).detect_distinct(image)
+    assert none == 0
+    np.testing.assert_array_equal(same.points_xy, plain.points_xy)

@@ -119,3 +119,29 @@ def test_closing_early_stops_the_workers(demo):
     assert index == 0 and prepared.frame.index == 0
     it.close()
     assert not _workers_alive()
+
+
+def test_run_json_counts_the_repeated_keypoints_of_each_frame(demo, tmp_path):
+    """run.json's "repeated" is what detection left out on that frame; 0 with the check off."""
+    import json
+
+    import pyvslam
+    from pyvslam.config import FeatureConfig
+    from pyvslam.frontend.features import OrbExtractor
+
+    pyvslam.run(None, out=tmp_path / "on", max_frames=4, evaluate=False)
+    frames = json.loads((tmp_path / "on" / "run.json").read_text())["frames"]
+    extractor = OrbExtractor(FeatureConfig())
+    expected = [extractor.detect_distinct(demo.frame(i).image)[1] for i in range(4)]
+    assert [f["repeated"] for f in frames] == expected
+    assert all(n > 0 for n in expected)
+    pyvslam.run(
+        None,
+        out=tmp_path / "off",
+        max_frames=4,
+        evaluate=False,
+        config={"features": {"twin_hamming": 0}},
+    )
+    frames = json.loads((tmp_path / "off" / "run.json").read_text())["frames"]
+    assert [f["repeated"] for f in frames] == [0, 0, 0, 0]
+    assert [f["keypoints"] for f in frames] == [2000] * 4

@@ -94,3 +94,73 @@ def pose_normal_equations(R, t, X, uv, inv_sigma2, fx, fy, cx, cy, huber_delta):
         for b in range(a):
             H[a, b] = H[b, a]
     return H, g
+
+
+@njit(cache=True, nogil=True)
+def _popcount_xor(words, a, c):
+    """Bits that differ between rows a and c of (N, 4) uint64 descriptors (SWAR popcount)."""
+    h = 0
+    for w in range(4):
+        v = words[a, w] ^ words[c, w]
+        v = v - ((v >> np.uint64(1)) & np.uint64(0x5555555555555555))
+        v = (v & np.uint64(0x3333333333333333)) + ((v >> np.uint64(2)) & np.uint64(0x3333333333333333))
+        v = (v + (v >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+        h += np.int64((v * np.uint64(0x0101010101010101)) >> np.uint64(56))
+    return h
+
+
+@njit(cache=True, nogil=True)
+def nearest_twin(x, y, desc, radius):
+    """Per keypoint, the smallest Hamming distance to another keypoint within ``radius`` px.
+
+    The image is cut into horizontal bands ``radius`` high, each sorted by x. A keypoint is
+    compared with the keypoints right of it in its own band and with those of the band below
+    whose x is within ``radius``: every pair closer than ``radius`` is seen once, and the work
+    grows with the keypoints in a (2 radius)^2 window, not with all pairs.
+
+    Args:
+        x, y: (N,) float64 pixel coordinates (y >= 0).
+        desc: (N, 32) uint8 descriptors.
+        radius: pixels, > 0.
+    Returns:
+        (N,) int64 distances in bits; 256 where no other keypoint is within the radius.
+    """
+    n = x.shape[0]
+    band = np.floor(y / radius).astype(np.int64)
+    order = np.argsort(band * (x.max() + 2 * radius + 1) + x)  # by band, then by x
+    xs, ys, bs = x[order], y[order], band[order]
+    words = np.empty((n, 4), np.uint64)  # the descriptors in that order, as 64-bit words
+    for a in range(n):
+        for w in range(4):
+            v = np.uint64(0)
+            for b in range(8):
+                v |= np.uint64(desc[order[a], 8 * w + b]) << np.uint64(8 * b)
+            words[a, w] = v
+    n_bands = bs[-1] + 2 if n else 1
+    first = np.searchsorted(bs, np.arange(n_bands + 1))  # band k is rows first[k]:first[k+1]
+    near = np.full(n, 256, np.int64)
+    r2 = radius * radius
+    for a in range(n):
+        k = bs[a]
+        for c in range(a + 1, first[k + 1]):  # own band, to the right
+            dx = xs[c] - xs[a]
+            if dx > radius:
+                break
+            dy = ys[c] - ys[a]
+            if dx * dx + dy * dy <= r2:
+                h = _popcount_xor(words, a, c)
+                near[a] = min(near[a], h)
+                near[c] = min(near[c], h)
+        lo, hi = first[k + 1], first[k + 2]  # the band below, x within the radius
+        c = lo + np.searchsorted(xs[lo:hi], xs[a] - radius)
+        while c < hi and xs[c] <= xs[a] + radius:
+            dx = xs[c] - xs[a]
+            dy = ys[c] - ys[a]
+            if dx * dx + dy * dy <= r2:
+                h = _popcount_xor(words, a, c)
+                near[a] = min(near[a], h)
+                near[c] = min(near[c], h)
+            c += 1
+    twin = np.empty(n, np.int64)
+    twin[order] = near
+    return twin

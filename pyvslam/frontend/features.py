@@ -4,6 +4,13 @@ OpenCV's ORB keeps the strongest corners of each pyramid level, which on a stree
 most of them on one tree. We ask it for several times the budget and then keep the best few per
 grid cell (ranked within the cell, then by response), so every textured part of the image gets
 its share before any cell gets a second helping.
+
+On a carpet, tiles or a brick wall the same corner repeats every few pixels, and its ORB
+descriptor with it: a match there is as likely to be the neighbouring copy as the true point,
+and a map triangulated from such matches shrinks or stretches the trajectory. A keypoint whose
+descriptor has a near twin close by in the same image (:func:`repeated_keypoints`) is
+therefore not used, before any matching: the same test that Lowe's ratio applies between two
+images, applied inside one.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import numpy as np
 
 from ..config import FeatureConfig
 from ..types import Keypoints
+from ._kernels import nearest_twin
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +59,38 @@ class OrbExtractor:
         Returns:
             At most ``n_features`` keypoints, spread over the grid.
         """
+        kps, pts = self._candidates(image, mask)
+        keep = self._spread(kps, pts, image.shape, self.config.n_features)
+        return self._describe(image, [kps[i] for i in keep])
+
+    def detect_distinct(
+        self, image: np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[Keypoints, int]:
+        """Like :meth:`detect`, without the keypoints of repeated texture.
+
+        The keypoints with a near twin (:func:`repeated_keypoints`, settings ``twin_radius_px``
+        and ``twin_hamming``) are set aside and their share of the budget goes, once, to the
+        next candidates of the grid; of all the keypoints described, those with a twin are
+        left out.
+
+        Returns:
+            (keypoints, how many were left out as repeated).
+        """
+        c = self.config
+        kps, pts = self._candidates(image, mask)
+        keep = self._spread(kps, pts, image.shape, c.n_features)
+        first = self._describe(image, [kps[i] for i in keep])
+        n_repeated = int(repeated_keypoints(first, c.twin_radius_px, c.twin_hamming).sum())
+        if n_repeated == 0:
+            return first, 0
+        rest = np.setdiff1d(np.arange(len(kps)), keep)
+        pick = rest[self._spread([kps[i] for i in rest], pts[rest], image.shape, n_repeated)]
+        both = first.concat(self._describe(image, [kps[i] for i in pick]))
+        twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
+        return both.subset(~twin), int(twin.sum())
+
+    def _candidates(self, image: np.ndarray, mask: np.ndarray | None) -> tuple[list, np.ndarray]:
+        """ORB's corners (several times the budget) and their (N, 2) pixel positions."""
         kps = list(self._orb.detect(image, mask))
         if len(kps) < self.config.n_features:
             # Low contrast, or a detection mask: lower the FAST threshold (as ORB-SLAM does)
@@ -65,18 +105,21 @@ class OrbExtractor:
         if empty is not None:
             kps += list(self._orb_low.detect(image, empty))
             pts = cv2.KeyPoint_convert(kps).reshape(-1, 2) if kps else pts
+        return kps, pts
+
+    def _spread(self, kps: list, pts: np.ndarray, shape: tuple[int, ...], budget: int) -> np.ndarray:
         if len(kps) == 0:
-            return Keypoints.empty()
+            return np.zeros(0, np.int64)
         responses = np.array([k.response for k in kps], np.float32)
-        keep = spread_over_grid(
-            pts, responses, image.shape, self.config.grid_cell_px, self.config.n_features
-        )
+        return spread_over_grid(pts, responses, shape, self.config.grid_cell_px, budget)
+
+    def _describe(self, image: np.ndarray, kps: list) -> Keypoints:
         # Describing only the kept ones halves the cost; ORB drops none of them (the detector
         # already kept clear of the border), but we re-read the list it returns to be sure.
-        kps, desc = self._orb.compute(image, [kps[i] for i in keep])
-        if desc is None or len(kps) == 0:
+        out, desc = self._orb.compute(image, kps) if kps else ((), None)
+        if desc is None or len(out) == 0:
             return Keypoints.empty()
-        return _to_keypoints(kps, desc)
+        return _to_keypoints(out, desc)
 
     def _empty_cells_mask(
         self, pts: np.ndarray, shape: tuple[int, ...], mask: np.ndarray | None
@@ -111,6 +154,35 @@ def _to_keypoints(kps: tuple, desc: np.ndarray) -> Keypoints:
     )
 
 
+def grid_order(
+    points_xy: np.ndarray, responses: np.ndarray, shape: tuple[int, ...], cell_px: int
+) -> np.ndarray:
+    """All point indices, each cell's best first, then each cell's second, and so on.
+
+    Within one rank, stronger responses come first; ties are broken by index (stable).
+
+    Args:
+        points_xy: (N, 2) pixels.
+        responses: (N,) detector responses (higher is better).
+        shape: image (H, W).
+        cell_px: grid cell size in pixels.
+    Returns:
+        (N,) int64 indices in that order.
+    """
+    n = len(points_xy)
+    cols = int(np.ceil(shape[1] / cell_px))
+    cx = np.clip((points_xy[:, 0] // cell_px).astype(np.int64), 0, cols - 1)
+    cy = (points_xy[:, 1] // cell_px).astype(np.int64)
+    cell = cy * cols + cx
+    # Sort by cell, then by falling response; ties broken by index so the result is stable.
+    order = np.lexsort((np.arange(n), -responses, cell))
+    sorted_cell = cell[order]
+    first = np.r_[0, np.flatnonzero(np.diff(sorted_cell)) + 1]
+    starts = np.repeat(first, np.diff(np.r_[first, n]))
+    rank = np.arange(n) - starts  # 0 for each cell's best, 1 for its second, ...
+    return order[np.lexsort((np.arange(n), -responses[order], rank))]
+
+
 def spread_over_grid(
     points_xy: np.ndarray, responses: np.ndarray, shape: tuple[int, ...], cell_px: int, budget: int
 ) -> np.ndarray:
@@ -125,23 +197,32 @@ def spread_over_grid(
     Returns:
         (K,) int64 indices, sorted ascending (so the order of keypoints stays the detector's).
     """
-    n = len(points_xy)
-    if n <= budget:
-        return np.arange(n)
-    cols = int(np.ceil(shape[1] / cell_px))
-    cx = np.clip((points_xy[:, 0] // cell_px).astype(np.int64), 0, cols - 1)
-    cy = (points_xy[:, 1] // cell_px).astype(np.int64)
-    cell = cy * cols + cx
-    # Sort by cell, then by falling response; ties broken by index so the result is stable.
-    order = np.lexsort((np.arange(n), -responses, cell))
-    sorted_cell = cell[order]
-    first = np.r_[0, np.flatnonzero(np.diff(sorted_cell)) + 1]
-    starts = np.repeat(first, np.diff(np.r_[first, n]))
-    rank = np.arange(n) - starts  # 0 for each cell's best, 1 for its second, ...
-    pick = np.lexsort((np.arange(n), -responses[order], rank))[:budget]
-    return np.sort(order[pick])
+    if len(points_xy) <= budget:
+        return np.arange(len(points_xy))
+    return np.sort(grid_order(points_xy, responses, shape, cell_px)[:budget])
 
 
 def level_sigma(octaves: np.ndarray, scale_factor: float) -> np.ndarray:
     """(N,) pixel standard deviation of a keypoint's position, growing with its pyramid level."""
     return np.power(scale_factor, octaves.astype(np.float64))
+
+
+def repeated_keypoints(kps: Keypoints, radius_px: float, max_hamming: int) -> np.ndarray:
+    """(N,) bool, True for keypoints with a twin: another keypoint of the same image within
+    ``radius_px`` pixels whose descriptor differs in fewer than ``max_hamming`` bits.
+
+    Measured on the synthetic ``sweep_foliage`` frames (benchmarks/RESULTS.md), 20 bits within
+    60 px marks about half the keypoints on the carpet and tiles and almost none elsewhere.
+    ``max_hamming`` 0 marks none.
+    """
+    n = len(kps)
+    if n < 2 or max_hamming <= 0:
+        return np.zeros(n, bool)
+    xy = kps.points_xy.astype(np.float64)
+    twin = nearest_twin(
+        np.ascontiguousarray(xy[:, 0]),
+        np.ascontiguousarray(xy[:, 1]),
+        np.ascontiguousarray(kps.descriptors),
+        float(radius_px),
+    )
+    return twin < max_hamming
