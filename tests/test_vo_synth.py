@@ -1,4 +1,9 @@
-"""Synthetic presets with exact ground truth: ATE under 1% of the path length."""
+"""Synthetic presets with exact ground truth: ATE under 1% of the path length.
+
+The ``*_foliage`` twins fill much of the view with carpet, tiles and ivy, where ORB's corners
+repeat every few pixels; without leaving out the keypoints that have a near twin
+(``features.twin_hamming``) sweep_foliage's scale collapsed from frame 21 on (21% of the path).
+"""
 
 from __future__ import annotations
 
@@ -9,7 +14,9 @@ from pyvslam.odometry import VisualOdometry
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("preset,frames", [("drive", 60), ("sweep", 60)])
+@pytest.mark.parametrize(
+    "preset,frames", [("drive", 60), ("sweep", 60), ("drive_foliage", 60), ("sweep_foliage", 60)]
+)
 def test_synthetic_ate_below_one_percent_of_path(tmp_path, preset, frames):
     from pyvslam.datasets.synth import render
     from pyvslam.datasets.tum import TumSequence
