@@ -69,11 +69,11 @@ def test_presets_and_overrides() -> None:
     plan = plan_from_options(preset="smoke", runs=3, sequences=["KITTI/07,TUM/fr2_desk_sparse"])
     assert plan.sequences == ("KITTI/07", "TUM/fr2_desk_sparse")
     assert plan.runs == 3 and plan.max_frames == 15
-    assert [f.label for f in plan.filters] == ["none", "ggcm"]
+    assert [f.label for f in plan.filters] == ["none", "ggcm:classes=1"]
     assert plan_from_options(preset="smoke", max_frames=0).max_frames is None
     # every filter of one run index shares the seed: the pairing of the paired test
     seeds = {(j.sequence, j.filter.label, j.run): j.seed for j in plan.jobs()}
-    assert all(seeds[(s, "none", r)] == seeds[(s, "ggcm", r)] == r
+    assert all(seeds[(s, "none", r)] == seeds[(s, "ggcm:classes=1", r)] == r
                for s, _, r in seeds)
 
 

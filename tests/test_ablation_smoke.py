@@ -35,9 +35,10 @@ def test_smoke_runs_every_job(smoke: Path) -> None:
 def test_smoke_report_agrees_with_the_run_files(smoke: Path) -> None:
     with open(smoke / "summary.csv") as fh:
         rows = {r["filter"]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"none", "ggcm"}
+    assert set(rows) == {"none", "ggcm:classes=1"}
     for label, row in rows.items():
-        runs = [json.loads(p.read_text()) for p in smoke.glob(f"runs/KITTI_06/{label}/*/run.json")]
+        folder = label.replace(":", "_")
+        runs = [json.loads(p.read_text()) for p in smoke.glob(f"runs/KITTI_06/{folder}/*/run.json")]
         assert len(runs) == 2
         assert float(row["rmse_median"]) == pytest.approx(np.median([r["ate"]["rmse"]
                                                                      for r in runs]))

@@ -122,7 +122,8 @@ def test_detection_mask_is_used_only_when_the_config_asks(clip):
         flt = _RightHalfOnly()
         cfg = override(VOConfig(), {"features.use_detection_mask": use})
         r = VisualOdometry(seq.camera, cfg, keypoint_filter=flt).process(frames[0])
-        assert r.n_keypoints == cfg.features.n_features
+        # the budget, less the repeated-texture keypoints whose replacements had twins too
+        assert cfg.features.n_features - r.n_repeated <= r.n_keypoints <= cfg.features.n_features
         assert (flt.min_x < width / 2 - 20) == expect_left
 
 

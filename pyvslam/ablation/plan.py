@@ -194,8 +194,12 @@ class Plan:
 
 # Named combinations (like hloc's confs). Every value can still be overridden on the command line.
 PRESETS: dict[str, dict[str, Any]] = {
-    # CI: two short runs of each of two filters on the 51-frame KITTI 06 clip.
-    "smoke": {"sequences": ["KITTI/06"], "filters": "none,ggcm", "runs": 2, "max_frames": 15},
+    # CI: two short runs of each of two filters on the 51-frame KITTI 06 clip. The filter drops
+    # class 1 only: the paper's class 6 leaves a third of the keypoints on this street clip,
+    # too few to initialize reliably within 15 frames (benchmarks/RESULTS.md).
+    "smoke": {
+        "sequences": ["KITTI/06"], "filters": "none,ggcm:classes=1", "runs": 2, "max_frames": 15,
+    },
     # Every shared clip, the three filters, the paper's 11 runs.
     "shared": {
         "sequences": ["KITTI/07", "KITTI/06", "TUM/fr3_long_office_household_sparse",
