@@ -159,6 +159,7 @@ def test_detect_distinct_leaves_out_twins_and_refills_the_budget():
     assert n_repeated >= first_choice.sum() > 0  # twins among the spare ones count too
     # the next candidates took the repeated ones' places (those with twins of their own did not)
     assert cfg.n_features - first_choice.sum() < len(kps) <= cfg.n_features
+    assert len(kps) == cfg.n_features + first_choice.sum() - n_repeated
     assert not repeated_keypoints(kps, cfg.twin_radius_px, cfg.twin_hamming).any()
     off = dataclasses.replace(cfg, twin_hamming=0)
     same, none = OrbExtractor(off).detect_distinct(image)

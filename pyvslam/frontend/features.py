@@ -68,31 +68,26 @@ class OrbExtractor:
     ) -> tuple[Keypoints, int]:
         """Like :meth:`detect`, without the keypoints of repeated texture.
 
-        The budget's keypoints and the grid's next candidates (``twin_spare`` of the budget) are
-        described in one call (OpenCV builds its pyramid once per call). Those with a near twin
-        among them (:func:`repeated_keypoints`, settings ``twin_radius_px`` and
-        ``twin_hamming``) are left out, and as many of the next candidates as the budget lost
-        take their places (those with twins of their own are left out too).
+        The keypoints with a near twin (:func:`repeated_keypoints`, settings ``twin_radius_px``
+        and ``twin_hamming``) are set aside and their share of the budget goes, once, to the
+        next candidates of the grid; of all the keypoints described, those with a twin are
+        left out.
 
         Returns:
             (keypoints, how many were left out as repeated).
         """
         c = self.config
         kps, pts = self._candidates(image, mask)
-        if c.twin_hamming <= 0 or len(kps) == 0:
-            return self.detect(image, mask), 0
-        responses = np.array([k.response for k in kps], np.float32)
-        order = grid_order(pts, responses, image.shape, c.grid_cell_px)
-        n_keep = min(c.n_features, len(kps))
-        chosen = order[: n_keep + int(round(c.twin_spare * c.n_features))]
-        for rank, i in enumerate(chosen):
-            kps[i].class_id = rank  # ORB describes level by level: this says which was which
-        described, rank = self._describe(image, [kps[i] for i in chosen], with_ids=True)
-        twin = repeated_keypoints(described, c.twin_radius_px, c.twin_hamming)
-        first = rank < n_keep
-        n_repeated = int((twin & first).sum())
-        used = first | (rank < n_keep + n_repeated)  # and the next n_repeated candidates
-        return described.subset(used & ~twin), int((used & twin).sum())
+        keep = self._spread(kps, pts, image.shape, c.n_features)
+        first = self._describe(image, [kps[i] for i in keep])
+        n_repeated = int(repeated_keypoints(first, c.twin_radius_px, c.twin_hamming).sum())
+        if n_repeated == 0:
+            return first, 0
+        rest = np.setdiff1d(np.arange(len(kps)), keep)
+        pick = rest[self._spread([kps[i] for i in rest], pts[rest], image.shape, n_repeated)]
+        both = first.concat(self._describe(image, [kps[i] for i in pick]))
+        twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
+        return both.subset(~twin), int(twin.sum())
 
     def _candidates(self, image: np.ndarray, mask: np.ndarray | None) -> tuple[list, np.ndarray]:
         """ORB's corners (several times the budget) and their (N, 2) pixel positions."""
@@ -118,15 +113,12 @@ class OrbExtractor:
         responses = np.array([k.response for k in kps], np.float32)
         return spread_over_grid(pts, responses, shape, self.config.grid_cell_px, budget)
 
-    def _describe(self, image: np.ndarray, kps: list, with_ids: bool = False):
-        """Keypoints with descriptors (and, ``with_ids``, the (N,) class_id of each)."""
+    def _describe(self, image: np.ndarray, kps: list) -> Keypoints:
         # Describing only the kept ones halves the cost; ORB drops none of them (the detector
         # already kept clear of the border), but we re-read the list it returns to be sure.
         out, desc = self._orb.compute(image, kps) if kps else ((), None)
         if desc is None or len(out) == 0:
-            return (Keypoints.empty(), np.zeros(0, np.int64)) if with_ids else Keypoints.empty()
-        if with_ids:
-            return _to_keypoints(out, desc), np.array([k.class_id for k in out], np.int64)
+            return Keypoints.empty()
         return _to_keypoints(out, desc)
 
     def _empty_cells_mask(
