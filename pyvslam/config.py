@@ -34,6 +34,7 @@ class FeatureConfig:
     # apart) within twin_radius_px in the same image is not used; twin_hamming 0 keeps all.
     twin_radius_px: float = 60.0
     twin_hamming: int = 20
+    twin_spare: float = 0.5  # at most this share of the budget replaces repeated keypoints
     frontend_thread: bool = True  # read, detect and filter the next frames in a worker thread
 
 

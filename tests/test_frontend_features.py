@@ -165,3 +165,33 @@ def test_detect_distinct_leaves_out_twins_and_refills_the_budget():
     same, none = OrbExtractor(off).detect_distinct(image)
     assert none == 0
     np.testing.assert_array_equal(same.points_xy, plain.points_xy)
+
+
+def _two_calls(ex: OrbExtractor, image: np.ndarray) -> tuple[Keypoints, int]:
+    """detect_distinct written plainly: describe the budget, then describe its replacements."""
+    c = ex.config
+    kps, pts = ex._candidates(image, None)
+    keep = ex._spread(kps, pts, image.shape, c.n_features)
+    first = ex._describe(image, [kps[i] for i in keep])
+    n_repeated = int(repeated_keypoints(first, c.twin_radius_px, c.twin_hamming).sum())
+    if n_repeated == 0:
+        return first, 0
+    rest = np.setdiff1d(np.arange(len(kps)), keep)
+    pick = rest[ex._spread([kps[i] for i in rest], pts[rest], image.shape, n_repeated)]
+    both = first.concat(ex._describe(image, [kps[i] for i in pick]))
+    twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
+    return both.subset(~twin), int(twin.sum())
+
+
+def test_detect_distinct_equals_describing_in_two_calls():
+    """One OpenCV call for the budget and the spare candidates, same keypoints in the same order."""
+    from pyvslam.datasets import open_sequence
+
+    seq = open_sequence("demo")
+    ex = OrbExtractor(FeatureConfig())
+    for i in (0, 33, 66, 99):
+        got, n_got = ex.detect_distinct(seq.frame(i).image)
+        want, n_want = _two_calls(ex, seq.frame(i).image)
+        assert n_got == n_want > 0
+        for field in dataclasses.fields(Keypoints):
+            np.testing.assert_array_equal(getattr(got, field.name), getattr(want, field.name))

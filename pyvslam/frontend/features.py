@@ -70,8 +70,9 @@ class OrbExtractor:
 
         The keypoints with a near twin (:func:`repeated_keypoints`, settings ``twin_radius_px``
         and ``twin_hamming``) are set aside and their share of the budget goes, once, to the
-        next candidates of the grid; of all the keypoints described, those with a twin are
-        left out.
+        grid's next candidates (at most ``twin_spare`` of the budget); of the budget's keypoints
+        and those, the ones with a twin are left out. The next candidates are described in the
+        same OpenCV call as the budget's, which builds the image pyramid once.
 
         Returns:
             (keypoints, how many were left out as repeated).
@@ -79,13 +80,33 @@ class OrbExtractor:
         c = self.config
         kps, pts = self._candidates(image, mask)
         keep = self._spread(kps, pts, image.shape, c.n_features)
-        first = self._describe(image, [kps[i] for i in keep])
+        if c.twin_hamming <= 0 or len(keep) == 0:
+            return self._describe(image, [kps[i] for i in keep]), 0
+        is_rest = np.ones(len(kps), bool)
+        is_rest[keep] = False
+        rest = np.flatnonzero(is_rest)
+        n_spare = min(len(rest), int(round(c.twin_spare * c.n_features)))
+        responses = np.array([kps[i].response for i in rest], np.float32)
+        rest_rank = np.empty(len(rest), np.int64)  # each one's place in the grid order of the rest
+        rest_rank[grid_order(pts[rest], responses, image.shape, c.grid_cell_px)] = np.arange(
+            len(rest)
+        )
+        spare = np.flatnonzero(rest_rank < n_spare)  # into rest, ascending
+        chosen = np.r_[keep, rest[spare]]
+        for position, i in enumerate(chosen):
+            kps[i].class_id = position  # OpenCV returns them level by level: which was which
+        described, position = self._describe(image, [kps[i] for i in chosen], with_ids=True)
+        # Back in the order two separate calls would give (budget first, each level by level).
+        refill = position >= len(keep)
+        order = np.lexsort((position, described.octaves, refill))
+        described, position, refill = described.subset(order), position[order], refill[order]
+        first = described.subset(~refill)
         n_repeated = int(repeated_keypoints(first, c.twin_radius_px, c.twin_hamming).sum())
         if n_repeated == 0:
             return first, 0
-        rest = np.setdiff1d(np.arange(len(kps)), keep)
-        pick = rest[self._spread([kps[i] for i in rest], pts[rest], image.shape, n_repeated)]
-        both = first.concat(self._describe(image, [kps[i] for i in pick]))
+        next_rank = np.full(len(position), len(rest), np.int64)
+        next_rank[refill] = rest_rank[spare[position[refill] - len(keep)]]
+        both = described.subset(~refill | (next_rank < n_repeated))
         twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
         return both.subset(~twin), int(twin.sum())
 
@@ -113,12 +134,15 @@ class OrbExtractor:
         responses = np.array([k.response for k in kps], np.float32)
         return spread_over_grid(pts, responses, shape, self.config.grid_cell_px, budget)
 
-    def _describe(self, image: np.ndarray, kps: list) -> Keypoints:
+    def _describe(self, image: np.ndarray, kps: list, with_ids: bool = False):
+        """Keypoints with descriptors (and, ``with_ids``, the (N,) class_id of each)."""
         # Describing only the kept ones halves the cost; ORB drops none of them (the detector
         # already kept clear of the border), but we re-read the list it returns to be sure.
         out, desc = self._orb.compute(image, kps) if kps else ((), None)
         if desc is None or len(out) == 0:
-            return Keypoints.empty()
+            return (Keypoints.empty(), np.zeros(0, np.int64)) if with_ids else Keypoints.empty()
+        if with_ids:
+            return _to_keypoints(out, desc), np.array([k.class_id for k in out], np.int64)
         return _to_keypoints(out, desc)
 
     def _empty_cells_mask(
