@@ -70,6 +70,14 @@ class FrameResult:
 
 
 @dataclass(frozen=True)
+class Corners:
+    """ORB's candidate corners of one frame (:meth:`VisualOdometry.corners`)."""
+
+    found: tuple[list, np.ndarray]  # (cv2.KeyPoint list, (N, 2) positions)
+    ms: float  # time taken, counted in the frame's detect time
+
+
+@dataclass(frozen=True)
 class PreparedFrame:
     """One frame after the front end (:meth:`VisualOdometry.prepare`), ready for tracking."""
 
@@ -127,6 +135,7 @@ class VisualOdometry:
         self.seed = seed
         self.K = camera.K
         self._extractor = OrbExtractor(self.config.features)
+        self._corner_extractor = OrbExtractor(self.config.features)  # for the reading thread
         self._tracker = Tracker(
             self.config.tracking,
             self.K,
@@ -150,16 +159,30 @@ class VisualOdometry:
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
 
     # ---- per frame ----------------------------------------------------------------------
-    def prepare(self, frame: Frame) -> PreparedFrame:
+    def corners(self, frame: Frame) -> Corners | None:
+        """ORB's candidate corners of a frame, the first step of :meth:`prepare`.
+
+        It reads only the image (with its own ORB objects), so :func:`prepared_frames` runs it
+        in the thread that decodes the images. None when the filter sets a detection mask: the
+        filter is then asked in :meth:`prepare`, in frame order.
+        """
+        if self._uses_detection_mask():
+            return None
+        t0 = time.perf_counter()
+        found = self._corner_extractor.candidates(frame.image, None)
+        return Corners(found, _ms(t0))
+
+    def prepare(self, frame: Frame, corners: Corners | None = None) -> PreparedFrame:
         """The front end of one frame: detect, filter, undistort.
 
         It reads only the image (and the filter's own state), never the map, so
         :func:`prepared_frames` can run it in a worker thread a frame or two ahead of
         :meth:`process`; called in frame order, it gives the same result in any thread.
+        ``corners`` is what :meth:`corners` found for this frame, if it ran already.
         """
         t0 = time.perf_counter()
-        kps, n_repeated = self._detect(frame.image)
-        detect_ms = _ms(t0)
+        kps, n_repeated = self._detect(frame.image, corners)
+        detect_ms = _ms(t0) + (corners.ms if corners is not None else 0.0)
         n_detected = len(kps)
         t0 = time.perf_counter()
         kps, stats = self._filter(frame.image, kps)
@@ -203,20 +226,25 @@ class VisualOdometry:
             filter_stats=prep.filter_stats,
         )
 
-    def _detect(self, image: np.ndarray) -> tuple[Keypoints, int]:
-        """(keypoints, how many were left out as repeated texture)."""
-        mask = None
+    def _uses_detection_mask(self) -> bool:
         flt = self.keypoint_filter
-        if (
+        return (
             flt is not None
             and self.config.features.use_detection_mask
             and hasattr(flt, "detection_mask")
-        ):
+        )
+
+    def _detect(self, image: np.ndarray, corners: Corners | None) -> tuple[Keypoints, int]:
+        """(keypoints, how many were left out as repeated texture)."""
+        mask = None
+        if self._uses_detection_mask():
+            flt = self.keypoint_filter
             mask = validate_detection_mask(flt, flt.detection_mask(image), image.shape)
         lo, hi, _, _ = cv2.minMaxLoc(image)
         if hi - lo < 2:  # blank frame: nothing to detect (minMaxLoc: 10x cheaper than std)
             return Keypoints.empty(), 0
-        return self._extractor.detect_distinct(image, mask)
+        found = corners.found if corners is not None else None
+        return self._extractor.detect_distinct(image, mask, found)
 
     def _filter(self, image: np.ndarray, kps: Keypoints) -> tuple[Keypoints, dict | None]:
         flt = self.keypoint_filter
@@ -443,8 +471,8 @@ def prepared_frames(
     """``(index, vo.prepare(read(index)))`` for each index, in order.
 
     With ``threaded``, two worker threads run up to ``ahead`` frames in front of the caller:
-    one decodes the images, one detects and filters them, while the caller tracks the current
-    frame. OpenCV's decoding and ORB detection release the GIL, so on two cores most of the
+    one decodes the images and finds ORB's candidate corners (:meth:`VisualOdometry.corners`),
+    one selects, describes and filters them, while the caller tracks the current frame. OpenCV's decoding and ORB detection release the GIL, so on two cores most of the
     front end runs beside the tracking. Each worker handles its frames one at a time and in
     order, so the results are those of the plain loop (tested). A frame that cannot be read
     yields its :class:`DatasetError` in place of a prepared frame; any other error is raised
@@ -452,18 +480,20 @@ def prepared_frames(
     workers early.
     """
 
-    def timed_read(index: int) -> tuple[Frame | DatasetError, float]:
+    def timed_read(index: int, corners: bool = False):
         t0 = time.perf_counter()
         try:
-            return read(index), _ms(t0)
+            frame = read(index)
         except DatasetError as exc:
-            return exc, _ms(t0)
+            return exc, _ms(t0), None
+        read_ms = _ms(t0)
+        return frame, read_ms, vo.corners(frame) if corners else None
 
-    def prepare(index: int, got: tuple[Frame | DatasetError, float]):
-        frame, read_ms = got
+    def prepare(index: int, got: tuple[Frame | DatasetError, float, Corners | None]):
+        frame, read_ms, corners = got
         if isinstance(frame, DatasetError):
             return index, frame
-        return index, dataclasses.replace(vo.prepare(frame), read_ms=read_ms)
+        return index, dataclasses.replace(vo.prepare(frame, corners), read_ms=read_ms)
 
     todo = iter(indices)
     if not threaded:
@@ -474,7 +504,7 @@ def prepared_frames(
     detectors = ThreadPoolExecutor(1, thread_name_prefix="pyvslam-detect")
 
     def submit(index: int) -> Future:
-        reading = readers.submit(timed_read, index)
+        reading = readers.submit(timed_read, index, True)
         return detectors.submit(lambda: prepare(index, reading.result()))
 
     try:

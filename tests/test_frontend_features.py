@@ -170,7 +170,7 @@ def test_detect_distinct_leaves_out_twins_and_refills_the_budget():
 def _two_calls(ex: OrbExtractor, image: np.ndarray) -> tuple[Keypoints, int]:
     """detect_distinct written plainly: describe the budget, then describe its replacements."""
     c = ex.config
-    kps, pts = ex._candidates(image, None)
+    kps, pts = ex.candidates(image, None)
     keep = ex._spread(kps, pts, image.shape, c.n_features)
     first = ex._describe(image, [kps[i] for i in keep])
     n_repeated = int(repeated_keypoints(first, c.twin_radius_px, c.twin_hamming).sum())

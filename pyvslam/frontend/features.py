@@ -59,12 +59,15 @@ class OrbExtractor:
         Returns:
             At most ``n_features`` keypoints, spread over the grid.
         """
-        kps, pts = self._candidates(image, mask)
+        kps, pts = self.candidates(image, mask)
         keep = self._spread(kps, pts, image.shape, self.config.n_features)
         return self._describe(image, [kps[i] for i in keep])
 
     def detect_distinct(
-        self, image: np.ndarray, mask: np.ndarray | None = None
+        self,
+        image: np.ndarray,
+        mask: np.ndarray | None = None,
+        corners: tuple[list, np.ndarray] | None = None,
     ) -> tuple[Keypoints, int]:
         """Like :meth:`detect`, without the keypoints of repeated texture.
 
@@ -74,11 +77,15 @@ class OrbExtractor:
         and those, the ones with a twin are left out. The next candidates are described in the
         same OpenCV call as the budget's, which builds the image pyramid once.
 
+        Args:
+            image, mask: as for :meth:`detect`.
+            corners: what :meth:`candidates` returned for this image and mask, when a worker
+                thread found them already.
         Returns:
             (keypoints, how many were left out as repeated).
         """
         c = self.config
-        kps, pts = self._candidates(image, mask)
+        kps, pts = corners if corners is not None else self.candidates(image, mask)
         keep = self._spread(kps, pts, image.shape, c.n_features)
         if c.twin_hamming <= 0 or len(keep) == 0:
             return self._describe(image, [kps[i] for i in keep]), 0
@@ -110,8 +117,12 @@ class OrbExtractor:
         twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
         return both.subset(~twin), int(twin.sum())
 
-    def _candidates(self, image: np.ndarray, mask: np.ndarray | None) -> tuple[list, np.ndarray]:
-        """ORB's corners (several times the budget) and their (N, 2) pixel positions."""
+    def candidates(self, image: np.ndarray, mask: np.ndarray | None) -> tuple[list, np.ndarray]:
+        """ORB's corners (several times the budget) and their (N, 2) pixel positions.
+
+        The part of detection that reads only the image: :func:`~pyvslam.odometry.prepared_frames`
+        runs it in the thread that decodes the images.
+        """
         kps = list(self._orb.detect(image, mask))
         if len(kps) < self.config.n_features:
             # Low contrast, or a detection mask: lower the FAST threshold (as ORB-SLAM does)
