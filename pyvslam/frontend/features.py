@@ -92,7 +92,7 @@ class OrbExtractor:
         is_rest = np.ones(len(kps), bool)
         is_rest[keep] = False
         rest = np.flatnonzero(is_rest)
-        n_spare = min(len(rest), int(round(c.twin_spare * c.n_features)))
+        n_spare = min(len(rest), round(c.twin_spare * c.n_features))
         responses = np.array([kps[i].response for i in rest], np.float32)
         rest_rank = np.empty(len(rest), np.int64)  # each one's place in the grid order of the rest
         rest_rank[grid_order(pts[rest], responses, image.shape, c.grid_cell_px)] = np.arange(
