@@ -74,7 +74,7 @@ class MappingConfig:
     keyframe_min_frames: int = 1
     keyframe_max_frames: int = 10
     keyframe_tracked_ratio: float = 0.8
-    keyframe_min_inliers: int = 60  # fewer tracked points than this: a keyframe now
+    keyframe_min_inliers: int = 80  # fewer tracked points: a keyframe now (60 lost KITTI 06, 3/11 seeds)
     keyframe_ref_min_obs: int = 3  # reference keyframe points count when seen this often
     min_triangulation_angle_deg: float = 1.0
     max_reprojection_px: float = 2.5
