@@ -339,9 +339,7 @@ class VisualOdometry:
     def _track(self, frame: Frame, kps: Keypoints, uv: np.ndarray, timings: dict) -> _Outcome:
         the_map = self.map
         t0 = time.perf_counter()
-        local = the_map.local_point_ids(self.config.mapping.local_keyframes)
-        last = self._last_ids[self._last_ids >= 0]
-        local = np.union1d(local, last[the_map.alive[last]])
+        local = the_map.local_point_ids(self.config.mapping.local_keyframes, also=self._last_ids)
         # While lost, the last velocity still says where a moving camera went (a car keeps
         # driving through a few black frames); PnP against recent keyframes is the fallback.
         T_pred = self._T_cw_last

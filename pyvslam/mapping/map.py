@@ -152,14 +152,16 @@ class Map:
         out = [kf for kf in self.keyframes[-n:] if kf.has_data]
         return out
 
-    def local_point_ids(self, n_keyframes: int) -> np.ndarray:
-        """(P,) ids of living points seen by the last ``n_keyframes`` keyframes, ascending."""
-        kfs = self.recent_keyframes(n_keyframes)
-        if not kfs:
-            return np.zeros(0, np.int64)
-        ids = np.unique(np.concatenate([kf.point_ids for kf in kfs]))
-        ids = ids[ids >= 0]
-        return ids[self.alive[ids]]
+    def local_point_ids(self, n_keyframes: int, also: np.ndarray | None = None) -> np.ndarray:
+        """(P,) ids of living points seen by the last ``n_keyframes`` keyframes, ascending.
+
+        ``also``: more point ids to include (-1 entries are ignored), e.g. the last frame's.
+        """
+        seen = np.zeros(len(self.alive), bool)  # marking ids is cheaper than np.unique's sort
+        for ids in [kf.point_ids for kf in self.recent_keyframes(n_keyframes)] + [also]:
+            if ids is not None:
+                seen[ids[ids >= 0]] = True
+        return np.flatnonzero(seen & self.alive)
 
     def release_old_keyframes(self, keep: int) -> None:
         """Keep full data for the last ``keep`` keyframes; drop it (and orphaned points) before."""
