@@ -20,6 +20,9 @@ git -C "$here" worktree add -f -q --detach "$old" "$rev"
 trap 'git -C "$here" worktree remove --force "$old"' EXIT
 targets=("$synth/sweep --config realtime_vga" "$synth/drive --config realtime_vga"
          "KITTI/07 --data-root $data_root")
+# A fresh worktree has no numba cache: compile its kernels before anything is timed (a first
+# timed run would include that and read as half speed).
+(cd "$old" && PYTHONPATH="$old" python benchmarks/bench_vo.py ${targets[0]} --frames 30 >/dev/null 2>&1) || true
 for round in $(seq "$rounds"); do
   for who in "$rev" today; do
     for target in "${targets[@]}"; do
