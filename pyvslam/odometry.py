@@ -470,8 +470,9 @@ def prepared_frames(
 
     With ``threaded``, two worker threads run up to ``ahead`` frames in front of the caller:
     one decodes the images and finds ORB's candidate corners (:meth:`VisualOdometry.corners`),
-    one selects, describes and filters them, while the caller tracks the current frame. OpenCV's decoding and ORB detection release the GIL, so on two cores most of the
-    front end runs beside the tracking. Each worker handles its frames one at a time and in
+    one selects, describes and filters them, while the caller tracks the current frame.
+    OpenCV's decoding and ORB detection release the GIL, so on two cores most of the front end
+    runs beside the tracking. Each worker handles its frames one at a time and in
     order, so the results are those of the plain loop (tested). A frame that cannot be read
     yields its :class:`DatasetError` in place of a prepared frame; any other error is raised
     when its frame's turn comes. Close the iterator (``contextlib.closing``) to stop the

@@ -8,7 +8,6 @@ in :mod:`pyvslam.io`.
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -79,15 +78,6 @@ class Keypoints:
             angles=self.angles[mask_or_index],
             responses=self.responses[mask_or_index],
             descriptors=self.descriptors[mask_or_index],
-        )
-
-    def concat(self, other: Keypoints) -> Keypoints:
-        """These keypoints followed by ``other``'s."""
-        return Keypoints(
-            *(
-                np.concatenate([getattr(self, f.name), getattr(other, f.name)])
-                for f in dataclasses.fields(self)
-            )
         )
 
     @staticmethod

@@ -178,7 +178,11 @@ def _two_calls(ex: OrbExtractor, image: np.ndarray) -> tuple[Keypoints, int]:
         return first, 0
     rest = np.setdiff1d(np.arange(len(kps)), keep)
     pick = rest[ex._spread([kps[i] for i in rest], pts[rest], image.shape, n_repeated)]
-    both = first.concat(ex._describe(image, [kps[i] for i in pick]))
+    more = ex._describe(image, [kps[i] for i in pick])
+    both = Keypoints(
+        *(np.concatenate([getattr(first, f.name), getattr(more, f.name)])
+          for f in dataclasses.fields(Keypoints))
+    )  # fmt: skip
     twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
     return both.subset(~twin), int(twin.sum())
 

@@ -86,18 +86,19 @@ class OrbExtractor:
         """
         c = self.config
         kps, pts = corners if corners is not None else self.candidates(image, mask)
-        keep = self._spread(kps, pts, image.shape, c.n_features)
-        if c.twin_hamming <= 0 or len(keep) == 0:
+        if len(kps) == 0:
+            return Keypoints.empty(), 0
+        responses = np.array([k.response for k in kps], np.float32)  # read once, used twice
+        keep = spread_over_grid(pts, responses, image.shape, c.grid_cell_px, c.n_features)
+        if c.twin_hamming <= 0:
             return self._describe(image, [kps[i] for i in keep]), 0
         is_rest = np.ones(len(kps), bool)
         is_rest[keep] = False
         rest = np.flatnonzero(is_rest)
         n_spare = min(len(rest), round(c.twin_spare * c.n_features))
-        responses = np.array([kps[i].response for i in rest], np.float32)
         rest_rank = np.empty(len(rest), np.int64)  # each one's place in the grid order of the rest
-        rest_rank[grid_order(pts[rest], responses, image.shape, c.grid_cell_px)] = np.arange(
-            len(rest)
-        )
+        rest_order = grid_order(pts[rest], responses[rest], image.shape, c.grid_cell_px)
+        rest_rank[rest_order] = np.arange(len(rest))
         spare = np.flatnonzero(rest_rank < n_spare)  # into rest, ascending
         chosen = np.r_[keep, rest[spare]]
         for position, i in enumerate(chosen):
