@@ -8,6 +8,7 @@ in :mod:`pyvslam.io`.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -79,6 +80,14 @@ class Keypoints:
             responses=self.responses[mask_or_index],
             descriptors=self.descriptors[mask_or_index],
         )
+
+    @staticmethod
+    def concat(first: Keypoints, second: Keypoints) -> Keypoints:
+        """The keypoints of ``first`` followed by those of ``second``."""
+        return Keypoints(
+            *(np.concatenate([getattr(first, f.name), getattr(second, f.name)])
+              for f in dataclasses.fields(Keypoints))
+        )  # fmt: skip
 
     @staticmethod
     def empty() -> Keypoints:

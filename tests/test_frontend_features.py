@@ -179,10 +179,7 @@ def _two_calls(ex: OrbExtractor, image: np.ndarray) -> tuple[Keypoints, int]:
     rest = np.setdiff1d(np.arange(len(kps)), keep)
     pick = rest[ex._spread([kps[i] for i in rest], pts[rest], image.shape, n_repeated)]
     more = ex._describe(image, [kps[i] for i in pick])
-    both = Keypoints(
-        *(np.concatenate([getattr(first, f.name), getattr(more, f.name)])
-          for f in dataclasses.fields(Keypoints))
-    )  # fmt: skip
+    both = Keypoints.concat(first, more)
     twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
     return both.subset(~twin), int(twin.sum())
 
@@ -197,5 +194,51 @@ def test_detect_distinct_equals_describing_in_two_calls():
         got, n_got = ex.detect_distinct(seq.frame(i).image)
         want, n_want = _two_calls(ex, seq.frame(i).image)
         assert n_got == n_want > 0
-        for field in dataclasses.fields(Keypoints):
-            np.testing.assert_array_equal(getattr(got, field.name), getattr(want, field.name))
+        _assert_same(got, want)
+
+
+def _assert_same(got: Keypoints, want: Keypoints) -> None:
+    for field in dataclasses.fields(Keypoints):
+        np.testing.assert_array_equal(getattr(got, field.name), getattr(want, field.name))
+
+
+def test_the_spare_guess_changes_nothing_but_the_number_of_calls(monkeypatch):
+    """Describing fewer replacements with the budget than a frame needs costs a second call."""
+    from pyvslam.datasets import open_sequence
+
+    image = open_sequence("demo").frame(0).image
+    ex = OrbExtractor(FeatureConfig())
+    want, n_want = _two_calls(ex, image)
+    c = ex.config
+    n_first = int(repeated_keypoints(ex.detect(image), c.twin_radius_px, c.twin_hamming).sum())
+    calls = []
+    describe = OrbExtractor._describe_ids
+    monkeypatch.setattr(
+        OrbExtractor, "_describe_ids", lambda self, *a: calls.append(len(a[2])) or describe(self, *a)
+    )
+    for guess, n_calls in ((0, 2), (n_first - 1, 2), (n_first, 1), (5000, 1)):
+        calls.clear()
+        ex._spare_guess = guess
+        got, n_got = ex.detect_distinct(image)
+        assert n_got == n_want and len(calls) == n_calls
+        _assert_same(got, want)
+    assert ex._spare_guess == n_first + n_first // 2 + 50  # the next frame's guess
+
+
+def test_grid_order_equals_a_lexsort():
+    """The one-key sorts give the order of sorting by (rank in cell, falling response, cell,
+    index)."""
+    from pyvslam.frontend.features import grid_order
+
+    rng = np.random.default_rng(3)
+    pts = (rng.random((3000, 2)) * [300, 200]).astype(np.float32)
+    resp = np.round(rng.normal(0, 1, 3000), 1).astype(np.float32)  # ties, negatives
+    resp[:20] = -0.0
+    resp[20:40] = 0.0
+    cell = (pts[:, 1] // 32).astype(np.int64) * 10 + (pts[:, 0] // 32).astype(np.int64)
+    by_cell = np.lexsort((np.arange(3000), -resp, cell))
+    rank = np.empty(3000, np.int64)
+    for c in np.unique(cell):
+        rank[by_cell[cell[by_cell] == c]] = np.arange((cell == c).sum())
+    want = np.lexsort((np.arange(3000), cell, -resp, rank))
+    np.testing.assert_array_equal(grid_order(pts, resp, (200, 300), 32), want)

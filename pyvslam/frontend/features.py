@@ -38,6 +38,9 @@ class OrbExtractor:
         self.config = config
         self._orb = self._make_orb(config.fast_threshold)
         self._orb_low = self._make_orb(config.min_fast_threshold)  # for low-contrast images
+        # How many replacement candidates detect_distinct describes with the budget, from the
+        # previous frame's need (all it may use, until a frame has been seen).
+        self._spare_guess = round(config.twin_spare * config.n_features)
 
     def _make_orb(self, fast_threshold: int) -> cv2.ORB:
         c = self.config
@@ -74,8 +77,12 @@ class OrbExtractor:
         The keypoints with a near twin (:func:`repeated_keypoints`, settings ``twin_radius_px``
         and ``twin_hamming``) are set aside and their share of the budget goes, once, to the
         grid's next candidates (at most ``twin_spare`` of the budget); of the budget's keypoints
-        and those, the ones with a twin are left out. The next candidates are described in the
-        same OpenCV call as the budget's, which builds the image pyramid once.
+        and those, the ones with a twin are left out.
+
+        Describing costs an image pyramid per OpenCV call, so the next candidates are described
+        in the same call as the budget: as many as the previous frame needed, with a margin.
+        Only when a frame needs more than that does a second call describe the missing ones.
+        That guess changes the speed, never the keypoints (tested).
 
         Args:
             image, mask: as for :meth:`detect`.
@@ -92,29 +99,28 @@ class OrbExtractor:
         keep = spread_over_grid(pts, responses, image.shape, c.grid_cell_px, c.n_features)
         if c.twin_hamming <= 0:
             return self._describe(image, [kps[i] for i in keep]), 0
-        is_rest = np.ones(len(kps), bool)
-        is_rest[keep] = False
-        rest = np.flatnonzero(is_rest)
+        in_budget = np.zeros(len(kps), bool)
+        in_budget[keep] = True
+        rest = np.flatnonzero(~in_budget)
+        rest = rest[grid_order(pts[rest], responses[rest], image.shape, c.grid_cell_px)]
         n_spare = min(len(rest), round(c.twin_spare * c.n_features))
-        rest_rank = np.empty(len(rest), np.int64)  # each one's place in the grid order of the rest
-        rest_order = grid_order(pts[rest], responses[rest], image.shape, c.grid_cell_px)
-        rest_rank[rest_order] = np.arange(len(rest))
-        spare = np.flatnonzero(rest_rank < n_spare)  # into rest, ascending
-        chosen = np.r_[keep, rest[spare]]
-        for position, i in enumerate(chosen):
-            kps[i].class_id = position  # OpenCV returns them level by level: which was which
-        described, position = self._describe(image, [kps[i] for i in chosen], with_ids=True)
-        # Back in the order two separate calls would give (budget first, each level by level).
-        refill = position >= len(keep)
-        order = np.lexsort((position, described.octaves, refill))
-        described, position, refill = described.subset(order), position[order], refill[order]
-        first = described.subset(~refill)
+        ahead = min(n_spare, self._spare_guess)  # next candidates described with the budget
+        described, ids = self._describe_ids(image, kps, np.r_[keep, rest[:ahead]])
+        first = described.subset(_level_by_level(ids, described.octaves, in_budget[ids]))
         n_repeated = int(repeated_keypoints(first, c.twin_radius_px, c.twin_hamming).sum())
-        if n_repeated == 0:
+        n_refill = min(n_repeated, n_spare)
+        self._spare_guess = n_refill + n_refill // 2 + 50
+        if n_refill == 0:
             return first, 0
-        next_rank = np.full(len(position), len(rest), np.int64)
-        next_rank[refill] = rest_rank[spare[position[refill] - len(keep)]]
-        both = described.subset(~refill | (next_rank < n_repeated))
+        if n_refill > ahead:  # this frame needs more than were described: a second call
+            more, more_ids = self._describe_ids(image, kps, rest[ahead:n_refill])
+            described, ids = Keypoints.concat(described, more), np.r_[ids, more_ids]
+        refill = np.zeros(len(kps), bool)
+        refill[rest[:n_refill]] = True
+        # Budget first, then its replacements: what describing them in two calls would give.
+        both = Keypoints.concat(
+            first, described.subset(_level_by_level(ids, described.octaves, refill[ids]))
+        )
         twin = repeated_keypoints(both, c.twin_radius_px, c.twin_hamming)
         return both.subset(~twin), int(twin.sum())
 
@@ -157,6 +163,14 @@ class OrbExtractor:
             return _to_keypoints(out, desc), np.array([k.class_id for k in out], np.int64)
         return _to_keypoints(out, desc)
 
+    def _describe_ids(
+        self, image: np.ndarray, kps: list, index: np.ndarray
+    ) -> tuple[Keypoints, np.ndarray]:
+        """``kps[index]`` described, level by level (OpenCV's order), and each one's index."""
+        for i in index:
+            kps[i].class_id = int(i)  # OpenCV returns them level by level: which was which
+        return self._describe(image, [kps[i] for i in index], with_ids=True)
+
     def _empty_cells_mask(
         self, pts: np.ndarray, shape: tuple[int, ...], mask: np.ndarray | None
     ) -> np.ndarray | None:
@@ -190,12 +204,21 @@ def _to_keypoints(kps: tuple, desc: np.ndarray) -> Keypoints:
     )
 
 
+def _level_by_level(ids: np.ndarray, octaves: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+    """Positions of the ``chosen`` keypoints, by pyramid level and then by candidate index.
+
+    The order in which OpenCV describes keypoints given in index order, in one call.
+    """
+    pick = np.flatnonzero(chosen)
+    return pick[np.lexsort((ids[pick], octaves[pick]))]
+
+
 def grid_order(
     points_xy: np.ndarray, responses: np.ndarray, shape: tuple[int, ...], cell_px: int
 ) -> np.ndarray:
     """All point indices, each cell's best first, then each cell's second, and so on.
 
-    Within one rank, stronger responses come first; ties are broken by index (stable).
+    Within one rank, stronger responses come first; ties are broken by cell, then by index.
 
     Args:
         points_xy: (N, 2) pixels.
@@ -210,13 +233,25 @@ def grid_order(
     cx = np.clip((points_xy[:, 0] // cell_px).astype(np.int64), 0, cols - 1)
     cy = (points_xy[:, 1] // cell_px).astype(np.int64)
     cell = cy * cols + cx
-    # Sort by cell, then by falling response; ties broken by index so the result is stable.
-    order = np.lexsort((np.arange(n), -responses, cell))
+    weaker = _weaker_first_key(responses)
+    # Sort by cell, then by falling response; a stable sort breaks ties by index.
+    order = np.argsort((cell << 32) | weaker, kind="stable")
     sorted_cell = cell[order]
     first = np.r_[0, np.flatnonzero(np.diff(sorted_cell)) + 1]
     starts = np.repeat(first, np.diff(np.r_[first, n]))
     rank = np.arange(n) - starts  # 0 for each cell's best, 1 for its second, ...
-    return order[np.lexsort((np.arange(n), -responses[order], rank))]
+    return order[np.argsort((rank << 32) | weaker[order], kind="stable")]
+
+
+def _weaker_first_key(responses: np.ndarray) -> np.ndarray:
+    """(N,) int64 in 0..2^32-1 that sorts the float32 responses from strongest to weakest.
+
+    A float's bits, read as an integer, sort like the float once the negative ones are flipped;
+    one integer sort key (cell or rank in the high bits) is then twice as fast as a lexsort.
+    """
+    bits = (np.asarray(responses, np.float32) + np.float32(0)).view(np.int32).astype(np.int64)
+    ordered = bits ^ ((bits >> 31) & 0x7FFFFFFF)  # -0.0 became 0.0 above, NaN is not expected
+    return (2**31 - 1) - ordered
 
 
 def spread_over_grid(
