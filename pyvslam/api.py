@@ -325,10 +325,7 @@ class _RunState:
         result = self.result if with_eval else None
         ate = result.ate if result is not None else None
         if ate is not None:
-            from .evaluation.plots import save_plots
-
             io.write_json(f.file("ate.json"), ate.as_dict())
-            save_plots(ate, f.path, title=f"{self.sequence.name} [{self.filter_name}]")
         io.write_json(f.file("run.json"), {
             "sequence": self.sequence.name,
             "filter": self.filter_name,
@@ -346,3 +343,9 @@ class _RunState:
             "versions": versions(),
             "frames": self.records,
         })
+        if ate is not None:
+            # Plots last: drawing is the slowest part (matplotlib), and an interrupt that lands
+            # there must find the trajectory and run.json already written and in agreement.
+            from .evaluation.plots import save_plots
+
+            save_plots(ate, f.path, title=f"{self.sequence.name} [{self.filter_name}]")

@@ -10,7 +10,7 @@ import dataclasses
 import math
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from .errors import ConfigError
 
@@ -49,6 +49,12 @@ class InitConfig:
     ransac_threshold_px: float = 1.0
     max_frames_apart: int = 15
     match_ratio: float = 0.8
+    # The model of a general (non-planar) scene: "essential", the five-point essential matrix
+    # (calibrated; USAC with local optimization), or "fundamental", ORB-SLAM's eight-point F.
+    general_model: Literal["essential", "fundamental"] = "essential"
+    # Parallax no camera rotation explains (initializer.rotation_free_parallax); below it the
+    # translation is not observable and the pair waits, whatever its triangulated points say.
+    min_rotation_free_parallax_deg: float = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +123,12 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 
 
 def _coerce(value: Any, target: type, key: str) -> Any:
+    if typing.get_origin(target) is Literal:
+        allowed = typing.get_args(target)
+        if value not in allowed:
+            choices = ", ".join(repr(a) for a in allowed)
+            raise ConfigError(f"config key {key!r} expects one of {choices}, got {value!r}")
+        return value
     if isinstance(value, str) and target is not str:
         try:
             if target is bool:

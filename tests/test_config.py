@@ -28,6 +28,13 @@ def test_wrong_type_is_an_error():
         override(VOConfig(), {"features": 3})
 
 
+def test_a_choice_outside_its_list_is_an_error():
+    cfg = override(VOConfig(), {"init.general_model": "fundamental"})
+    assert cfg.init.general_model == "fundamental"
+    with pytest.raises(ConfigError, match="init.general_model.*'essential', 'fundamental'.*'homography'"):
+        override(VOConfig(), {"init.general_model": "homography"})
+
+
 def test_yaml_file(tmp_path):
     p = tmp_path / "c.yaml"
     p.write_text("features:\n  n_features: 800\n")

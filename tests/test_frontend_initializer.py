@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from pyvslam.config import InitConfig
-from pyvslam.frontend.initializer import TwoViewRejection, TwoViewResult, initialize_two_view
+from pyvslam.frontend.initializer import (
+    TwoViewRejection,
+    TwoViewResult,
+    initialize_two_view,
+    rotation_free_parallax,
+)
 
 K = np.array([[700.0, 0, 600], [0, 700.0, 185], [0, 0, 1]])
 
@@ -43,10 +48,11 @@ def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
 
 
-def test_general_scene_picks_fundamental_and_recovers_motion():
+@pytest.mark.parametrize("general_model", ["essential", "fundamental"])
+def test_general_scene_picks_the_epipolar_model_and_recovers_motion(general_model):
     R, t = _rot_y(3.0), np.array([0.3, 0.0, -1.0])
     uv1, uv2 = _views(_general_scene(), R, t, noise=0.5)
-    res = initialize_two_view(uv1, uv2, K, InitConfig(), seed=0)
+    res = initialize_two_view(uv1, uv2, K, InitConfig(general_model=general_model), seed=0)
     assert isinstance(res, TwoViewResult), res
     assert res.model == "F"
     assert _angle_deg(res.T_cam2_cam1[:3, :3], R) < 0.3
@@ -87,3 +93,34 @@ def test_same_seed_same_result():
     b = initialize_two_view(uv1, uv2, K, InitConfig(), seed=3)
     assert np.array_equal(a.T_cam2_cam1, b.T_cam2_cam1)
     assert np.array_equal(a.points_cam1, b.points_cam1)
+
+
+def _true_parallax(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> float:
+    """The 50th-largest angle between the rays from the two camera centres to the points."""
+    c2 = -R.T @ t
+    r1 = points / np.linalg.norm(points, axis=1, keepdims=True)
+    r2 = (points - c2) / np.linalg.norm(points - c2, axis=1, keepdims=True)
+    return float(np.sort(np.degrees(np.arccos(np.clip(np.sum(r1 * r2, 1), -1, 1))))[::-1][50])
+
+
+def test_rotation_free_parallax_sees_translation_and_not_rotation():
+    X = _general_scene()
+    turned = _views(X, _rot_y(5.0), np.zeros(3), noise=0.5)
+    assert rotation_free_parallax(*turned, K) < 0.2  # what is left is the 0.5 px noise
+    R, t = _rot_y(2.0), np.array([0.0, 0.0, -1.0])  # forward: nothing of it looks like a turn
+    true = _true_parallax(X, R, t)
+    assert true > 3.0
+    assert rotation_free_parallax(*_views(X, R, t, noise=0.5), K) == pytest.approx(true, abs=0.1)
+    # Sideways in a narrow view is mostly explained by a turn (bas-relief): less of it is left.
+    R, t = _rot_y(2.0), np.array([0.5, 0.0, 0.0])
+    free = rotation_free_parallax(*_views(X, R, t, noise=0.5), K)
+    assert 0.5 < free < 0.5 * _true_parallax(X, R, t)
+
+
+def test_a_turn_with_a_small_step_waits_for_parallax_no_rotation_explains():
+    """Triangulated points may show parallax a wrong translation gives them; this check may not."""
+    R, t = _rot_y(4.0), np.array([0.04, 0.0, -0.04])
+    uv1, uv2 = _views(_general_scene(), R, t, noise=0.5)
+    res = initialize_two_view(uv1, uv2, K, InitConfig(), seed=0)
+    assert isinstance(res, TwoViewRejection)
+    assert "rotation" in res.reason and res.parallax_deg < 1.0

@@ -156,6 +156,10 @@ def _leaf_fields(cfg: object, prefix: str = "") -> list[tuple[str, type]]:
     return out
 
 
+def _is_choice(kind: object) -> bool:
+    return typing.get_origin(kind) is typing.Literal
+
+
 LEAVES = _leaf_fields(VOConfig())
 TEXT_OF = {
     int: st.integers(-(10**12), 10**12).map(str),
@@ -167,6 +171,8 @@ TRUTH = {"true": True, "1": True, "yes": True, "on": True}
 
 
 def _expected(kind: type, text: str) -> object:
+    if _is_choice(kind):
+        return text
     if kind is bool:
         return TRUTH.get(text.strip().lower(), False)
     return kind(text)
@@ -175,7 +181,8 @@ def _expected(kind: type, text: str) -> object:
 @st.composite
 def overrides(draw: st.DrawFn) -> dict[str, str]:
     picked = draw(st.lists(st.sampled_from(LEAVES), max_size=6, unique=True))
-    return {key: draw(TEXT_OF[kind]) for key, kind in picked}
+    text_of = lambda kind: st.sampled_from(typing.get_args(kind)) if _is_choice(kind) else TEXT_OF[kind]
+    return {key: draw(text_of(kind)) for key, kind in picked}
 
 
 @settings(FUZZ, max_examples=ROUND_TRIPS)
@@ -218,6 +225,9 @@ def test_key_values_mutations(items):
     for key, kind in LEAVES:
         section, _, name = key.partition(".")
         value = getattr(getattr(cfg, section), name)
+        if _is_choice(kind):
+            assert value in typing.get_args(kind)
+            continue
         assert type(value) is kind
         if kind is float:
             assert not np.isnan(value), f"{key} accepted NaN"

@@ -243,3 +243,25 @@ def test_interrupt_reported_as_another_error_still_ends_as_interrupted(tmp_path)
         raise ValueError("plain failure")
     except ValueError as exc:
         assert interrupt_in_chain(exc) is None
+
+
+def test_an_interrupt_while_plotting_leaves_run_json_and_the_trajectory_in_agreement(
+    tmp_path, monkeypatch
+):
+    """Drawing the plots is the slow last step: an interrupt there must not leave a stale
+    run.json beside a newer trajectory (the plots are written after both)."""
+    import pyvslam
+    from pyvslam.evaluation import plots
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plots, "save_plots", interrupted)
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        pyvslam.run(None, out=out, max_frames=20)
+    record = json.loads((out / "run.json").read_text())
+    traj = pio.read_tum(out / "trajectory.tum")
+    assert record["frames_processed"] == 20
+    assert record["frames_posed"] == len(traj) >= 10
+    assert record["ate"] is not None and (out / "ate.json").exists()

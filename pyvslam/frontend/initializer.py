@@ -1,10 +1,14 @@
 """Two-view initialization: homography or fundamental model, parallax check, triangulation.
 
-Follows ORB-SLAM's recipe. Both models are fitted with RANSAC and scored by the symmetric
-transfer (H) or epipolar (F) errors of all matches; the homography wins when it explains at
-least 45% of the combined score (a planar or low-parallax scene), otherwise the essential
-matrix does. The winner's pose is accepted only with enough well-triangulated points and enough
-parallax, so a weak pair makes the caller wait for a later frame instead of starting a bad map.
+Follows ORB-SLAM's recipe. A homography and an epipolar model (the five-point essential
+matrix by default, ORB-SLAM's fundamental matrix as an option; both labelled "F") are fitted
+with RANSAC and scored by the symmetric transfer (H) or epipolar (F) errors of all matches; the
+homography wins when it explains at least 45% of the combined score (a planar or low-parallax
+scene), otherwise the epipolar model does. The winner's pose is accepted only with enough
+well-triangulated points and enough parallax, so a weak pair makes the caller wait for a later
+frame instead of starting a bad map. Parallax is checked twice: once as the part of the
+matches' motion that no rotation explains (:func:`rotation_free_parallax`, independent of the
+estimated translation) and once on the triangulated points, as ORB-SLAM does.
 """
 
 from __future__ import annotations
@@ -73,9 +77,19 @@ def initialize_two_view(
     order = ransac_order(len(uv1), seed)
     a, b = uv1[order], uv2[order]
     H, _ = cv2.findHomography(a, b, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=200)
-    F, _ = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
-    if F is not None and F.shape != (3, 3):
-        F = F[:3]
+    if config.general_model == "essential":
+        # The camera is calibrated, so the five-point essential matrix (5 unknowns where F has
+        # 7) with USAC's local optimization: at a starting camera's small baselines ORB-SLAM's
+        # 200 eight-point samples left translations tens of degrees off (RESULTS.md).
+        E, _ = cv2.findEssentialMat(
+            a, b, K, cv2.USAC_ACCURATE, 0.999, np.sqrt(CHI2_1DOF) * th, 1000
+        )
+        K_inv = np.linalg.inv(K)
+        F = K_inv.T @ E[:3] @ K_inv if E is not None and E.shape[0] >= 3 else None
+    else:
+        F, _ = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
+        if F is not None and F.shape != (3, 3):
+            F = F[:3]
     s_h, in_h = score_homography(H, uv1, uv2, th) if H is not None else (0.0, None)
     s_f, in_f = score_fundamental(F, uv1, uv2, th) if F is not None else (0.0, None)
     if s_h + s_f <= 0:
@@ -90,7 +104,47 @@ def initialize_two_view(
         inliers = in_f
     if int(inliers.sum()) < config.min_inliers:
         return TwoViewRejection(f"{int(inliers.sum())} inliers < {config.min_inliers}")
+    if config.min_rotation_free_parallax_deg > 0:
+        free = rotation_free_parallax(uv1[inliers], uv2[inliers], K)
+        if free < config.min_rotation_free_parallax_deg:
+            return TwoViewRejection(
+                f"parallax a rotation cannot explain {free:.2f} deg"
+                f" < {config.min_rotation_free_parallax_deg}",
+                free,
+            )
     return _best_pose(candidates, uv1, uv2, K, inliers, config, "H" if ratio > 0.45 else "F", ratio)
+
+
+def rotation_free_parallax(uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray) -> float:
+    """Degrees of the 50th-largest angle between matched rays that no camera rotation explains.
+
+    A pure rotation turns every ray by the same R; only a translation moves near and far points
+    differently. The rotation that best aligns the rays (Kabsch, fitted again on the half it
+    fits best, so that the points with parallax do not pull it) is taken out, and what is left
+    of each match's angle is parallax. Unlike the parallax of triangulated points, this does
+    not depend on the estimated translation, which at a small baseline can be tens of degrees
+    off (rotation and sideways translation look alike in a narrow view) and then shows
+    parallax that is not there.
+
+    Args:
+        uv1, uv2: (M, 2) matched undistorted pixels (the inliers of a model).
+        K: (3, 3) intrinsics.
+    """
+    if len(uv1) < 3:
+        return 0.0
+    K_inv = np.linalg.inv(K)
+    r1 = np.c_[uv1, np.ones(len(uv1))] @ K_inv.T
+    r2 = np.c_[uv2, np.ones(len(uv2))] @ K_inv.T
+    r1 /= np.linalg.norm(r1, axis=1, keepdims=True)
+    r2 /= np.linalg.norm(r2, axis=1, keepdims=True)
+    use = np.ones(len(r1), bool)
+    for _ in range(3):
+        U, _, Vt = np.linalg.svd(r2[use].T @ r1[use])
+        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt  # R r1 ~ r2
+        angle = np.degrees(np.arccos(np.clip(np.sum((r1 @ R.T) * r2, axis=1), -1.0, 1.0)))
+        use = angle <= np.median(angle)
+    k = min(50, len(angle) - 1)
+    return float(np.sort(angle)[::-1][k])
 
 
 def score_homography(H: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, sigma: float):
