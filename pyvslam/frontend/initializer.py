@@ -139,7 +139,7 @@ def rotation_free_parallax(uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray) -> f
     r2 /= np.linalg.norm(r2, axis=1, keepdims=True)
     use = np.ones(len(r1), bool)
     for _ in range(3):
-        U, _, Vt = np.linalg.svd(r2[use].T @ r1[use])
+        U, _singular, Vt = np.linalg.svd(r2[use].T @ r1[use])
         R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt  # R r1 ~ r2
         angle = np.degrees(np.arccos(np.clip(np.sum((r1 @ R.T) * r2, axis=1), -1.0, 1.0)))
         use = angle <= np.median(angle)
