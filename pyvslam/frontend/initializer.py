@@ -141,10 +141,9 @@ def rotation_free_parallax(uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray) -> f
     for _ in range(3):
         U, _singular, Vt = np.linalg.svd(r2[use].T @ r1[use])
         R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt  # R r1 ~ r2
-        angle = np.degrees(np.arccos(np.clip(np.sum((r1 @ R.T) * r2, axis=1), -1.0, 1.0)))
-        use = angle <= np.median(angle)
-    k = min(50, len(angle) - 1)
-    return float(np.sort(angle)[::-1][k])
+        cos_left = np.sum((r1 @ R.T) * r2, axis=1)
+        use = cos_left >= np.median(cos_left)  # the half the rotation fits best
+    return _parallax_deg(cos_left)  # the same 50th-largest rule as the triangulated points
 
 
 def score_homography(H: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, sigma: float):
