@@ -52,6 +52,7 @@ class InitConfig:
     # The model of a general (non-planar) scene: "essential", the five-point essential matrix
     # (calibrated; USAC with local optimization), or "fundamental", ORB-SLAM's eight-point F.
     general_model: Literal["essential", "fundamental"] = "essential"
+    essential_tries: int = 3  # USAC runs, each in its own sample order; the best score wins
     # Parallax no camera rotation explains (initializer.rotation_free_parallax); below it the
     # translation is not observable and the pair waits, whatever its triangulated points say.
     min_rotation_free_parallax_deg: float = 1.0

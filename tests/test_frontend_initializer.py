@@ -124,3 +124,43 @@ def test_a_turn_with_a_small_step_waits_for_parallax_no_rotation_explains():
     res = initialize_two_view(uv1, uv2, K, InitConfig(), seed=0)
     assert isinstance(res, TwoViewRejection)
     assert "rotation" in res.reason and res.parallax_deg < 1.0
+
+
+@pytest.fixture(scope="module")
+def carpet_start(tmp_path_factory):
+    """The first 16 frames of ``synth --preset sweep_foliage --seed 4`` (carpet, tiles, ivy)."""
+    from pyvslam.datasets.synth import render
+    from pyvslam.datasets.tum import TumSequence
+
+    folder = tmp_path_factory.mktemp("carpet") / "sweep_foliage_4"
+    return TumSequence(render(folder, preset="sweep_foliage", frames=16, seed=4))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_on_repeated_texture_the_best_of_three_essential_matrices_keeps_the_step(
+    carpet_start, seed
+):
+    """A third of the matches of frames 0 and 8 are wrong here (571 matches, about 350 fit).
+
+    One USAC run with seed 1's sample order settled on a turn that explains the sideways step
+    (translation 41.7 degrees off, parallax 1.7 instead of 6.5 degrees, a lower score); that run
+    went on to lose 21 % of the path (RESULTS.md). With three tries the best score wins, and
+    the first map's step points the true way.
+    """
+    from pyvslam.odometry import VisualOdometry
+
+    seq = carpet_start
+    vo = VisualOdometry(seq.camera, seed=seed)
+    for frame in seq:
+        vo.process(frame)
+        if vo.map is not None:
+            break
+    assert vo.map is not None, "not initialized within 16 frames"
+    kf1, kf2 = vo.map.keyframes[0], vo.map.keyframes[1]
+    T21 = kf2.T_cam_world @ kf1.T_world_cam
+    gt = seq.ground_truth.T_world_cam
+    T21_gt = np.linalg.inv(gt[kf2.frame_index]) @ gt[kf1.frame_index]
+    t, t_gt = T21[:3, 3], T21_gt[:3, 3]
+    angle = np.degrees(np.arccos(t @ t_gt / np.linalg.norm(t) / np.linalg.norm(t_gt)))
+    assert angle < 10.0
+    assert _angle_deg(T21[:3, :3], T21_gt[:3, :3]) < 1.5

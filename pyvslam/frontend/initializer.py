@@ -78,20 +78,13 @@ def initialize_two_view(
     a, b = uv1[order], uv2[order]
     H, _ = cv2.findHomography(a, b, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=200)
     if config.general_model == "essential":
-        # The camera is calibrated, so the five-point essential matrix (5 unknowns where F has
-        # 7) with USAC's local optimization: at a starting camera's small baselines ORB-SLAM's
-        # 200 eight-point samples left translations tens of degrees off (RESULTS.md).
-        E, _ = cv2.findEssentialMat(
-            a, b, K, cv2.USAC_ACCURATE, 0.999, np.sqrt(CHI2_1DOF) * th, 1000
-        )
-        K_inv = np.linalg.inv(K)
-        F = K_inv.T @ E[:3] @ K_inv if E is not None and E.shape[0] >= 3 else None
+        F, s_f, in_f = _best_essential(uv1, uv2, K, th, seed, config.essential_tries)
     else:
         F, _ = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
         if F is not None and F.shape != (3, 3):
             F = F[:3]
+        s_f, in_f = score_fundamental(F, uv1, uv2, th) if F is not None else (0.0, None)
     s_h, in_h = score_homography(H, uv1, uv2, th) if H is not None else (0.0, None)
-    s_f, in_f = score_fundamental(F, uv1, uv2, th) if F is not None else (0.0, None)
     if s_h + s_f <= 0:
         return TwoViewRejection("neither model fits")
     ratio = s_h / (s_h + s_f)
@@ -113,6 +106,40 @@ def initialize_two_view(
                 free,
             )
     return _best_pose(candidates, uv1, uv2, K, inliers, config, "H" if ratio > 0.45 else "F", ratio)
+
+
+def _best_essential(
+    uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray, th: float, seed: int, tries: int
+) -> tuple[np.ndarray | None, float, np.ndarray | None]:
+    """(F, score, inliers) of the best-scoring of ``tries`` five-point essential matrices.
+
+    The camera is calibrated, so the five-point essential matrix (5 unknowns where F has 7)
+    with USAC's local optimization: at a starting camera's small baselines ORB-SLAM's 200
+    eight-point samples left translations tens of degrees off (RESULTS.md). On dense repeated
+    texture (a third of the matches wrong) one USAC run can still settle on a turn that
+    explains a sideways step (fewer inliers, a smaller parallax); each try draws its samples
+    in its own order (the first in the seed's, as one run would) and the model with the
+    highest ORB-SLAM score over all matches wins.
+    """
+    K_inv = np.linalg.inv(K)
+    best: tuple[np.ndarray | None, float, np.ndarray | None] = (None, 0.0, None)
+    for k in range(max(tries, 1)):
+        order = ransac_order(len(uv1), seed) if k == 0 else _try_order(len(uv1), seed, k)
+        E, _ = cv2.findEssentialMat(
+            uv1[order], uv2[order], K, cv2.USAC_ACCURATE, 0.999, np.sqrt(CHI2_1DOF) * th, 1000
+        )
+        if E is None or E.shape[0] < 3:
+            continue
+        F = K_inv.T @ E[:3] @ K_inv
+        score, inliers = score_fundamental(F, uv1, uv2, th)
+        if score > best[1]:
+            best = (F, score, inliers)
+    return best
+
+
+def _try_order(n: int, seed: int, k: int) -> np.ndarray:
+    """The sample order of the k-th (k >= 1) RANSAC try of a run with this seed."""
+    return np.random.default_rng([seed, k]).permutation(n)
 
 
 def rotation_free_parallax(uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray) -> float:
