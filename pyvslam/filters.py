@@ -24,6 +24,9 @@ class KeypointFilter(Protocol):
 
     Optional ``detection_mask(image) -> (H, W) uint8`` (0 = do not detect here): when a filter
     has it and the config asks for it, the feature budget is spent outside the dropped regions.
+
+    Optional ``on_frame(index, timestamp)``: called first for every frame, in frame order, for
+    a filter that must know which frame it sees (``synth_mask`` reads that frame's mask).
     """
 
     name: str
@@ -56,6 +59,7 @@ _BUILTIN = {
     "ggcm": "semantic_filter:GgcmFilter",
     "yolo": "semantic_filter:YoloFilter",
     "keep_all": "pyvslam.filters:KeepAll",
+    "synth_mask": "pyvslam.datasets.synth.mask_filter:SynthMaskFilter",
 }
 
 

@@ -180,6 +180,9 @@ class VisualOdometry:
         :meth:`process`; called in frame order, it gives the same result in any thread.
         ``corners`` is what :meth:`corners` found for this frame, if it ran already.
         """
+        flt = self.keypoint_filter
+        if flt is not None and hasattr(flt, "on_frame"):
+            flt.on_frame(frame.index, frame.timestamp)  # a filter that must know which frame
         t0 = time.perf_counter()
         kps, n_repeated = self._detect(frame.image, corners)
         detect_ms = _ms(t0) + (corners.ms if corners is not None else 0.0)

@@ -20,7 +20,7 @@ from typing import Any
 
 from ..errors import ConfigError
 
-BUILTIN_FILTERS = ("none", "ggcm", "yolo", "keep_all")
+BUILTIN_FILTERS = ("none", "ggcm", "yolo", "keep_all", "synth_mask")
 
 GRAMMAR_HELP = (
     "comma-separated filters; a filter's arguments follow ':' separated by ';', and '+' stands "
