@@ -4,11 +4,12 @@ Follows ORB-SLAM's recipe. A homography and an epipolar model (the five-point es
 matrix by default, the best of three USAC runs; ORB-SLAM's fundamental matrix as an option;
 both labelled "F") are fitted with RANSAC and scored by the symmetric transfer (H) or epipolar
 (F) errors of all matches; the homography wins when it explains at least 45% of the combined
-score (a planar or low-parallax scene), otherwise the epipolar model does. The winner's pose is accepted only with enough
-well-triangulated points and enough parallax, so a weak pair makes the caller wait for a later
-frame instead of starting a bad map. Parallax is checked twice: once as the part of the
-matches' motion that no rotation explains (:func:`rotation_free_parallax`, independent of the
-estimated translation) and once on the triangulated points, as ORB-SLAM does.
+score (a planar or low-parallax scene), otherwise the epipolar model does. The winner's pose
+is accepted only with enough well-triangulated points and enough parallax, so a weak pair
+makes the caller wait for a later frame instead of starting a bad map. Parallax is checked
+twice: once as the part of the matches' motion that no rotation explains
+(:func:`rotation_free_parallax`, independent of the estimated translation) and once on the
+triangulated points, as ORB-SLAM does.
 """
 
 from __future__ import annotations
