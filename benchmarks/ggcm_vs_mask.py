@@ -1,10 +1,10 @@
 """How well GGCM-E classes find dense texture: keypoint classes against a synthetic clip's masks.
 
-Usage: python benchmarks/ggcm_vs_mask.py SYNTH_FOLDER [SYNTH_FOLDER ...] [--every 10]
+Usage: python benchmarks/ggcm_vs_mask.py SYNTH_FOLDER [SYNTH_FOLDER ...] [--every 10] [--th 0.25]
 
 For every ``--every``-th frame of each folder written by ``pyvslam synth``, the keypoints the
 odometry would hand to a filter (default config: ORB over the grid, repeated-texture twins left
-out) are given their GGCM-E class (n = 33, l = 16, th = 0.25) and looked up in the frame's
+out) are given their GGCM-E class (n = 33, l = 16, th = 0.25 unless --th) and looked up in the frame's
 dense-texture mask, as ``synth_mask`` does. Prints, per class, how many keypoints it holds and
 what share of them lies on the mask; then, for the filter "drop classes >= c", its precision
 (share of the dropped keypoints that are on the mask) and recall (share of the mask's keypoints
@@ -29,11 +29,11 @@ from semantic_filter import GgcmFilter
 from semantic_filter.ggcm import class_count
 
 
-def classes_and_mask(folder: Path, every: int) -> tuple[np.ndarray, np.ndarray]:
+def classes_and_mask(folder: Path, every: int, th: float) -> tuple[np.ndarray, np.ndarray]:
     """(classes, on_mask) of every keypoint of every ``every``-th frame of one synth folder."""
     seq = TumSequence(folder)
     vo = VisualOdometry(seq.camera)  # only its front end is used, frame by frame
-    ggcm, oracle = GgcmFilter(), SynthMaskFilter(folder)
+    ggcm, oracle = GgcmFilter(th=th), SynthMaskFilter(folder)
     classes, on_mask = [], []
     for index in range(0, len(seq), every):
         frame = seq.frame(index)
@@ -64,10 +64,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", type=Path, help="folders written by pyvslam synth")
     ap.add_argument("--every", type=int, default=10, help="use every k-th frame (default 10)")
+    ap.add_argument("--th", type=float, default=0.25, help="GGCM-E energy threshold (0.25)")
     args = ap.parse_args()
     pooled = ([], [])
     for folder in args.folders:
-        classes, on_mask = classes_and_mask(folder, args.every)
+        classes, on_mask = classes_and_mask(folder, args.every, args.th)
         report(str(folder), classes, on_mask)
         pooled[0].append(classes)
         pooled[1].append(on_mask)
