@@ -2,7 +2,9 @@
 
 The paper found dropping class 6 (the most textured patches, GGCM-E = 16 for l = 16) best on
 KITTI 07; any set of classes can be chosen. The filter is a plain object with ``name`` and
-``keep``: it fits pyvslam's structural hook without importing it.
+``keep``: it fits pyvslam's structural hook without importing it. Its ``detection_mask`` (used
+with ``features.use_detection_mask``) classifies a grid of patches instead, so the odometry can
+spend its feature budget off the dropped texture.
 """
 
 from __future__ import annotations
@@ -12,11 +14,11 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from .ggcm import GgcmError, check_params, class_count, ggcm_classes, ggcm_e_at
+from .ggcm import GgcmError, as_gray, check_params, class_count, ggcm_classes, ggcm_e_at
 
 log = logging.getLogger(__name__)
 
-ARG_KEYS = ("classes", "l", "th", "n")
+ARG_KEYS = ("classes", "l", "th", "n", "stride")
 
 
 class GgcmFilter:
@@ -28,15 +30,23 @@ class GgcmFilter:
         l: regions per patch (a perfect square).
         th: energy threshold of a textured region.
         n: patch side in pixels.
+        stride: cell size in pixels of :meth:`detection_mask`'s grid.
     """
 
     name = "ggcm"
 
     def __init__(
-        self, classes: Iterable[int] | None = None, l: int = 16, th: float = 0.25, n: int = 33
+        self,
+        classes: Iterable[int] | None = None,
+        l: int = 16,
+        th: float = 0.25,
+        n: int = 33,
+        stride: int = 16,
     ):
         check_params(n, l, th)
-        self.l, self.th, self.n = int(l), float(th), int(n)
+        if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+            raise GgcmError(f"stride must be a positive number of pixels, got {stride!r}")
+        self.l, self.th, self.n, self.stride = int(l), float(th), int(n), int(stride)
         top = class_count(self.l)
         self.classes = (top,) if classes is None else tuple(sorted({int(c) for c in classes}))
         bad = [c for c in self.classes if not 1 <= c <= top]
@@ -61,22 +71,23 @@ class GgcmFilter:
             l = int(args.get("l", "16"))
             th = float(args.get("th", "0.25"))
             n = int(args.get("n", "33"))
+            stride = int(args.get("stride", "16"))
         except ValueError as exc:
             raise GgcmError(
-                f"ggcm filter: l and n must be integers and th a number ({exc})"
+                f"ggcm filter: l, n and stride must be integers and th a number ({exc})"
             ) from None
         if "classes" not in args:
-            return cls(None, l=l, th=th, n=n)
+            return cls(None, l=l, th=th, n=n, stride=stride)
         spec = str(args["classes"]).strip()
         if spec.lower() == "all":
-            return cls(range(1, class_count(l) + 1), l=l, th=th, n=n)
+            return cls(range(1, class_count(l) + 1), l=l, th=th, n=n, stride=stride)
         try:
             classes = [int(c) for c in spec.split(",") if c.strip()]
         except ValueError:
             raise GgcmError(
                 f"ggcm filter: classes must be like 6, 5,6 or all, got {spec!r}"
             ) from None
-        return cls(classes, l=l, th=th, n=n)
+        return cls(classes, l=l, th=th, n=n, stride=stride)
 
     def classify(self, image: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
         """(N,) int64 GGCM-E class of each keypoint's patch (0 = no texture)."""
@@ -99,9 +110,30 @@ class GgcmFilter:
         )
         return ~drop
 
+    def detection_mask(self, image: np.ndarray) -> np.ndarray:
+        """(H, W) uint8: 0 on the grid cells whose centre patch is in ``classes``, 255 elsewhere.
+
+        The image is cut into ``stride`` x ``stride`` cells (the last row and column may be
+        narrower) and each cell takes the class of the n x n patch at its centre. With
+        ``features.use_detection_mask`` the odometry detects only where this is 255, so the
+        feature budget is spent off the dropped texture instead of being thinned by ``keep``.
+        """
+        gray = as_gray(image)
+        h, w = gray.shape
+        s = self.stride
+        ys = np.minimum(np.arange(0, h, s) + s // 2, h - 1)
+        xs = np.minimum(np.arange(0, w, s) + s // 2, w - 1)
+        centres = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2).astype(np.float64)
+        drop = np.isin(self.classify(gray, centres), self.classes).reshape(len(ys), len(xs))
+        cells = np.where(drop, 0, 255).astype(np.uint8)
+        return np.ascontiguousarray(np.repeat(np.repeat(cells, s, 0), s, 1)[:h, :w])
+
     def stats(self) -> dict:
         """The last frame's ``{"class_counts": [count of class 0, 1, ..., C], "dropped": int}``."""
         return {"class_counts": list(self._last["class_counts"]), "dropped": self._last["dropped"]}
 
     def __repr__(self) -> str:
-        return f"GgcmFilter(classes={self.classes}, l={self.l}, th={self.th}, n={self.n})"
+        return (
+            f"GgcmFilter(classes={self.classes}, l={self.l}, th={self.th}, n={self.n}, "
+            f"stride={self.stride})"
+        )

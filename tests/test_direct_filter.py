@@ -90,3 +90,53 @@ def test_pyvslam_builds_it_through_the_hook(scene):
     assert mask.sum() == len(pts) - flt.stats()["dropped"]
     with pytest.raises(filters.FilterError):
         filters.make_filter("ggcm", {"classes": "9"})
+
+
+@pytest.mark.parametrize("stride", [16, 13])
+def test_detection_mask_blanks_the_cells_whose_centre_patch_is_dropped(scene, stride):
+    img, _ = scene
+    flt = GgcmFilter((6,), stride=stride)
+    mask = flt.detection_mask(img)
+    assert mask.dtype == np.uint8 and mask.shape == img.shape
+    h, w = img.shape
+    n_dropped = 0
+    for y0 in range(0, h, stride):
+        for x0 in range(0, w, stride):
+            centre = np.array([[min(x0 + stride // 2, w - 1), min(y0 + stride // 2, h - 1)]])
+            cls = ggcm_classes(ggcm_e(extract_patches(img, centre), method="reference"))[0]
+            cell = mask[y0 : y0 + stride, x0 : x0 + stride]
+            assert (cell == (0 if cls == 6 else 255)).all(), (x0, y0, cls)
+            n_dropped += cls == 6
+    assert 0 < n_dropped < len(range(0, h, stride)) * len(range(0, w, stride))
+    assert (mask[:, :90] == 255).all()  # the flat left part is never dropped
+
+
+def test_detection_mask_spends_the_budget_off_the_texture(scene):
+    from pyvslam.camera import Camera
+    from pyvslam.config import VOConfig, override
+    from pyvslam.odometry import VisualOdometry
+    from pyvslam.types import Frame
+
+    img, _ = scene
+    cam = Camera(fx=300.0, fy=300.0, cx=160.0, cy=120.0, width=320, height=240)
+    frame = Frame(index=0, timestamp=0.0, image=img)
+
+    def prepared(use_detection_mask):
+        cfg = override(VOConfig(), {"features.use_detection_mask": use_detection_mask})
+        return VisualOdometry(cam, cfg, keypoint_filter=GgcmFilter((6,))).prepare(frame)
+
+    keep_only, masked = prepared(False), prepared(True)
+    share_keep_only = keep_only.filter_stats["dropped"] / keep_only.n_detected
+    share_masked = masked.filter_stats["dropped"] / masked.n_detected
+    assert share_keep_only > 0.5  # most corners of this image are on its noise
+    assert share_masked < 0.5 * share_keep_only  # detection kept off it: few left to drop
+    assert len(masked.keypoints) > len(keep_only.keypoints)
+
+
+def test_stride_must_be_a_positive_integer():
+    assert GgcmFilter.from_args({"stride": "8"}).stride == 8
+    for bad in (0, -4, 2.5, True):
+        with pytest.raises(GgcmError, match="stride"):
+            GgcmFilter(stride=bad)
+    with pytest.raises(GgcmError, match="stride"):
+        GgcmFilter.from_args({"stride": "wide"})
