@@ -160,3 +160,21 @@ def test_opencv_threads_do_not_change_the_trajectory(kitti06):
     finally:
         cv2.setNumThreads(threads)
     assert np.array_equal(vo.trajectory().T_world_cam, single.trajectory().T_world_cam)
+
+
+def test_ggcm_with_a_detection_mask_tracks_kitti06(kitti06):
+    """th = 0.1, budget moved off the dropped cells: 0.067 m median over 11 seeds, none 0.088 m
+    (RESULTS.md, session 6). Here: every frame tracked, a bound on the ATE, and the detection
+    mask doing its work (``keep`` finds few keypoints left to drop)."""
+    from pyvslam.config import VOConfig, override
+    from pyvslam.evaluation import evaluate
+    from semantic_filter import GgcmFilter
+
+    seq, _, _ = kitti06
+    cfg = override(VOConfig(), {"features.use_detection_mask": True})
+    vo = VisualOdometry(seq.camera, cfg, keypoint_filter=GgcmFilter(th=0.1))
+    results = [vo.process(seq.frame(i)) for i in range(len(seq))]
+    assert len(vo.trajectory()) == len(seq) and not vo.breaks
+    assert evaluate(vo.trajectory(), seq.ground_truth, align="sim3").rmse < 0.1
+    dropped = [r.filter_stats["dropped"] / r.n_keypoints for r in results]
+    assert max(dropped) < 0.25, max(dropped)
