@@ -4,11 +4,11 @@ Usage: python benchmarks/ggcm_vs_mask.py SYNTH_FOLDER [SYNTH_FOLDER ...] [--ever
 
 For every ``--every``-th frame of each folder written by ``pyvslam synth``, the keypoints the
 odometry would hand to a filter (default config: ORB over the grid, repeated-texture twins left
-out) are given their GGCM-E class (n = 33, l = 16, th = 0.25 unless --th) and looked up in the frame's
-dense-texture mask, as ``synth_mask`` does. Prints, per class, how many keypoints it holds and
-what share of them lies on the mask; then, for the filter "drop classes >= c", its precision
-(share of the dropped keypoints that are on the mask) and recall (share of the mask's keypoints
-it drops). No timing: this measures what the classes mean, not how fast they are computed.
+out) are given their GGCM-E class (n = 33, l = 16, th = 0.25 unless --th) and looked up in the
+frame's dense-texture mask, as ``synth_mask`` does. Prints, per class, how many keypoints it
+holds and what share of them lies on the mask; then, for the filter "drop classes >= c", its
+precision (share of the dropped keypoints that are on the mask) and recall (share of the mask's
+keypoints it drops). No timing: this measures what the classes mean, not how fast they are computed.
 """
 
 from __future__ import annotations

@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--camera", help="camera file in ORB-SLAM3 settings YAML format")
     src.add_argument("--max-frames", type=int, help="stop after this many frames")
     flt = p.add_argument_group("keypoint filter")
-    flt.add_argument("--filter", default="none", help="none | ggcm | yolo | synth_mask | module:Class")
+    flt.add_argument("--filter", default="none",
+                     help="none | ggcm | yolo | synth_mask | module:Class")
     flt.add_argument("--filter-arg", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                      help="filter arguments, e.g. classes=6 (repeatable)")
     run = p.add_argument_group("run")

@@ -79,7 +79,9 @@ def initialize_two_view(
     a, b = uv1[order], uv2[order]
     H, _ = cv2.findHomography(a, b, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=200)
     if config.general_model == "essential":
-        F, s_f, in_f = _best_essential(uv1, uv2, K, th, seed, config.essential_tries)
+        tries = range(1, config.essential_tries)
+        orders = [order] + [_try_order(len(uv1), seed, k) for k in tries]
+        F, s_f, in_f = _best_essential(uv1, uv2, K, th, orders)
     else:
         F, _ = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
         if F is not None and F.shape != (3, 3):
@@ -110,9 +112,9 @@ def initialize_two_view(
 
 
 def _best_essential(
-    uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray, th: float, seed: int, tries: int
+    uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray, th: float, orders: list[np.ndarray]
 ) -> tuple[np.ndarray | None, float, np.ndarray | None]:
-    """(F, score, inliers) of the best-scoring of ``tries`` five-point essential matrices.
+    """(F, score, inliers) of the best-scoring five-point essential matrix, one USAC run per order.
 
     The camera is calibrated, so the five-point essential matrix (5 unknowns where F has 7)
     with USAC's local optimization: at a starting camera's small baselines ORB-SLAM's 200
@@ -124,8 +126,7 @@ def _best_essential(
     """
     K_inv = np.linalg.inv(K)
     best: tuple[np.ndarray | None, float, np.ndarray | None] = (None, 0.0, None)
-    for k in range(max(tries, 1)):
-        order = ransac_order(len(uv1), seed) if k == 0 else _try_order(len(uv1), seed, k)
+    for order in orders:
         E, _ = cv2.findEssentialMat(
             uv1[order], uv2[order], K, cv2.USAC_ACCURATE, 0.999, np.sqrt(CHI2_1DOF) * th, 1000
         )

@@ -21,7 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ...errors import FilterError
+from ...errors import DatasetError, FilterError
+from ..tum import read_rgb_list
 
 TIME_TOLERANCE_S = 1e-4  # rgb.txt writes 6 decimals; frames are 1/30 s apart
 
@@ -38,35 +39,24 @@ class SynthMaskFilter:
 
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
-        index = self.folder / "rgb.txt"
-        if not index.is_file():
+        try:
+            stamps, images = read_rgb_list(self.folder / "rgb.txt")
+        except DatasetError as exc:
             raise FilterError(
-                f"synth_mask: {index} not found; expected a folder written by `pyvslam synth`"
-            )
-        stamps, masks = [], []
-        for number, line in enumerate(index.read_text().splitlines(), 1):
-            if not line.strip() or line.startswith("#"):
-                continue
-            fields = line.split()
-            try:
-                stamps.append(float(fields[0]))
-            except ValueError:
-                raise FilterError(
-                    f"synth_mask: {index} line {number}: expected 'timestamp rgb/<name>.png', "
-                    f"got {line!r}"
-                ) from None
-            masks.append(self.folder / "mask" / Path(fields[-1]).name)
+                f"synth_mask: {exc}; expected a folder written by `pyvslam synth`"
+            ) from None
+        masks = [self.folder / "mask" / image.name for image in images]
         missing = [m for m in masks if not m.is_file()]
-        if not masks or missing:
-            what = f"{missing[0]} (and {len(missing) - 1} more)" if missing else "no frames"
+        if missing:
             raise FilterError(
-                f"synth_mask: {self.folder} has {what}; expected mask/<timestamp>.png for every "
-                "frame of rgb.txt, as `pyvslam synth` writes"
+                f"synth_mask: {self.folder} has no {missing[0]} (and {len(missing) - 1} more "
+                "missing); expected mask/<timestamp>.png for every frame of rgb.txt, as "
+                "`pyvslam synth` writes"
             )
-        self._stamps = np.asarray(stamps)
+        self._stamps = stamps
         self._masks = masks
-        self._frame: tuple[int, Path] | None = None  # (index, mask file) of the current frame
-        self._mask: np.ndarray | None = None
+        self._mask_path: Path | None = None  # the current frame's mask file
+        self._mask: np.ndarray | None = None  # ... once read
         self._dropped = 0
 
     @classmethod
@@ -87,13 +77,13 @@ class SynthMaskFilter:
                 f"synth_mask: no mask for frame {index} (t = {timestamp:.6f}) in {self.folder}; "
                 "is --filter-arg folder the sequence being run?"
             )
-        self._frame, self._mask = (index, self._masks[i]), None
+        self._mask_path, self._mask = self._masks[i], None
 
     def _current_mask(self, shape: tuple[int, ...]) -> np.ndarray:
-        if self._frame is None:
+        if self._mask_path is None:
             raise FilterError("synth_mask: keep() before on_frame(); the odometry calls both")
         if self._mask is None:
-            path = self._frame[1]
+            path = self._mask_path
             mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             if mask is None:
                 raise FilterError(f"synth_mask: cannot read {path} as a gray PNG")
