@@ -105,6 +105,9 @@ class BackendConfig:
     gate_px: float = 8.0
     enabled: bool = True
     every_keyframes: int = 1  # optimize at every n-th keyframe (2: half the BA time)
+    # Optimize in a helper process while the front end runs in its own thread (gtsam holds the
+    # GIL while it optimizes, which would stop that thread); the same result either way.
+    helper_process: bool = True
 
 
 @dataclasses.dataclass(frozen=True)

@@ -157,6 +157,11 @@ class VisualOdometry:
         self._frames_since_kf = 0
         self._lost = 0
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
+        self._ba_helper = None  # the process bundle adjustment runs in (backend.helper)
+        if self.config.backend.helper_process and self.config.features.frontend_thread:
+            from .backend.helper import shared_helper
+
+            self._ba_helper = shared_helper()  # starts in the background, ready in ~0.3 s
 
     # ---- per frame ----------------------------------------------------------------------
     def corners(self, frame: Frame) -> Corners | None:
@@ -327,7 +332,8 @@ class VisualOdometry:
         )
         if self.config.backend.enabled:
             local_bundle_adjustment(
-                the_map, self.K, self.config.backend, self.config.features.scale_factor, n_fixed=1
+                the_map, self.K, self.config.backend, self.config.features.scale_factor, n_fixed=1,
+                helper=self._ba_helper,
             )
         self._keyframes += [kf1, kf2]
         self._records += [(ref.timestamp, kf1, np.eye(4)), (frame.timestamp, kf2, np.eye(4))]
@@ -402,7 +408,8 @@ class VisualOdometry:
         if backend.enabled and len(self._keyframes) % max(backend.every_keyframes, 1) == 0:
             t0 = time.perf_counter()
             local_bundle_adjustment(
-                the_map, self.K, self.config.backend, self.config.features.scale_factor
+                the_map, self.K, self.config.backend, self.config.features.scale_factor,
+                helper=self._ba_helper,
             )
             timings["ba"] = _ms(t0)
             self._T_cw_last = kf.T_cam_world

@@ -17,6 +17,7 @@ from ..config import BackendConfig
 from ..frontend.features import level_sigma
 from ..frontend.pose import orthonormalize
 from ..mapping.map import Map
+from .helper import BundleAdjustHelper
 
 log = logging.getLogger(__name__)
 
@@ -39,12 +40,15 @@ def local_bundle_adjustment(
     config: BackendConfig,
     scale_factor: float,
     n_fixed: int | None = None,
+    helper: BundleAdjustHelper | None = None,
 ) -> WindowStats | None:
     """Optimize the window in place; outlier observations are removed from the map.
 
     Args:
         n_fixed: how many of the oldest window keyframes to hold fixed (default: the config's;
             the two-view initialization fixes one, since its second view is what is optimized).
+        helper: a helper process to optimize in (:mod:`.helper`; same result, but the GIL
+            stays free meanwhile); in this process when None or when it cannot.
 
     Returns:
         Statistics, or None when the window is too small to optimize.
@@ -71,9 +75,11 @@ def local_bundle_adjustment(
         obs_uv=uv,
         obs_sigma=config.pixel_sigma * level_sigma(octs, scale_factor),
     )
-    res = bundle_adjust(
-        problem, huber_px=config.huber_px, max_iterations=config.iterations, gate_px=config.gate_px
-    )
+    options = dict(huber_px=config.huber_px, max_iterations=config.iterations,
+                   gate_px=config.gate_px)
+    res = helper.solve(problem, **options) if helper is not None else None
+    if res is None:
+        res = bundle_adjust(problem, **options)
     for i, kf in enumerate(kfs):
         if not fixed[i]:
             kf.T_world_cam = orthonormalize(res.T_world_cam[i])

@@ -1,0 +1,199 @@
+"""Bundle adjustment in a helper process, so that the front-end thread keeps working meanwhile.
+
+gtsam's Python bindings hold the GIL while they optimize (about 100 ms per keyframe at
+640x480), and with it they stop the thread that reads and detects the next frames
+(:func:`~pyvslam.odometry.prepared_frames`). Sent to a helper process, the same optimization
+leaves the GIL free while the tracking thread waits for its answer: the front end fills its
+queue of frames meanwhile, on the other core.
+
+Nothing else changes. The helper runs the same function on the same arrays (they travel
+pickled, bit for bit), and the tracking thread waits for the answer at the same point of the
+pipeline, so the trajectory is the one an in-process run gives, bit for bit (tested). When the
+helper is not ready yet (it starts in the background, about 0.3 s) or has died, the window is
+optimized in this process instead, with the same result.
+
+One helper serves every odometry of the process, one window at a time. It is a plain
+``python -m pyvslam.backend.helper`` child (no multiprocessing bootstrapping, so a user's script
+is never imported a second time), talking over a socket pair; it ignores Ctrl-C (the parent
+handles it) and exits when the parent closes the socket or dies.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+
+class BundleAdjustHelper:
+    """The parent's handle on the helper process (use :func:`shared_helper`)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._proc: subprocess.Popen | None = None
+        self._conn: Connection | None = None
+        self._ready = False
+        self.failed = False  # the helper could not start or died: windows stay in-process
+        self.cpu_seconds = 0.0  # CPU time the helper spent optimizing, summed over windows
+        self.windows = 0  # windows the helper optimized
+
+    def start(self) -> None:
+        """Start the helper in the background (returns at once; idempotent)."""
+        with self._lock:
+            if self._proc is not None or self.failed:
+                return
+            parent_end, child_end = socket.socketpair()
+            try:
+                self._proc = subprocess.Popen(
+                    [sys.executable, "-m", __name__, str(child_end.fileno())],
+                    pass_fds=(child_end.fileno(),),
+                    stdin=subprocess.DEVNULL,
+                    env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"},
+                )
+            except OSError as exc:
+                log.warning("no bundle-adjustment helper process (%s): BA runs in-process", exc)
+                self.failed = True
+                parent_end.close()
+                return
+            finally:
+                child_end.close()
+            self._conn = Connection(parent_end.detach())
+
+    def solve(self, problem: Any, **options: Any) -> Any | None:
+        """``bundle_adjust(problem, **options)`` computed by the helper, or None when it cannot.
+
+        None means: not started, not ready yet, or dead; the caller then optimizes in-process.
+        An interrupt while waiting stops the helper (its answer would arrive late) and is
+        re-raised.
+        """
+        with self._lock:
+            if self._conn is None or self.failed or not self._is_ready():
+                return None
+            try:
+                self._conn.send((problem, options))
+                status, value, cpu, records = self._conn.recv()
+            except (EOFError, OSError) as exc:
+                log.warning("bundle-adjustment helper died (%s): BA runs in-process", exc)
+                self._stop(failed=True)
+                return None
+            except BaseException:
+                self._stop(failed=False)  # the next window starts a fresh helper
+                raise
+        self.cpu_seconds += cpu
+        self.windows += 1
+        for name, level, message in records:  # the helper's log lines, as if logged here
+            logging.getLogger(name).log(level, "%s", message)
+        if status != "ok":
+            log.warning("bundle adjustment failed in the helper (%s): BA runs in-process", value)
+            return None
+        return value
+
+    def wait_ready(self, timeout: float = 10.0) -> bool:
+        """Wait until the helper can take windows (for tests and benchmarks); whether it can."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self.failed or self._conn is None or self._is_ready():
+                    return self._ready
+            time.sleep(0.01)
+        return False
+
+    def _is_ready(self) -> bool:
+        """Whether the helper has said it is ready (it sends one message once its imports are
+        done); never waits."""
+        if not self._ready and self._conn is not None and self._conn.poll(0):
+            try:
+                self._ready = self._conn.recv() == "ready"
+            except (EOFError, OSError):
+                self._stop(failed=True)
+        return self._ready
+
+    def _stop(self, failed: bool) -> None:
+        if self._conn is not None:
+            self._conn.close()
+        if self._proc is not None:
+            self._proc.kill()
+            self._proc.wait()
+        self._proc, self._conn, self._ready = None, None, False
+        self.failed = self.failed or failed
+
+    def close(self) -> None:
+        """Stop the helper (it exits when its socket closes)."""
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
+            if self._proc is not None:
+                try:
+                    self._proc.wait(timeout=2)
+                except subprocess.TimeoutExpired:
+                    self._proc.kill()
+                    self._proc.wait()
+                self._proc = None
+            self._ready = False
+
+
+_shared: BundleAdjustHelper | None = None
+_shared_lock = threading.Lock()
+
+
+def shared_helper() -> BundleAdjustHelper:
+    """The process's helper, started on first use and stopped at exit."""
+    global _shared
+    with _shared_lock:
+        if _shared is None:
+            _shared = BundleAdjustHelper()
+            atexit.register(_shared.close)
+        _shared.start()
+        return _shared
+
+
+class _Collect(logging.Handler):
+    """Keeps the helper's log records, to be sent back and logged by the parent."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.records: list[tuple[str, int, str]] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append((record.name, record.levelno, record.getMessage()))
+
+
+def _serve(fd: int) -> None:
+    """The helper's loop: (problem, options) in, (status, result, cpu s, log records) out."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    conn = Connection(fd)
+    from .bundle_adjustment import bundle_adjust
+    from .bundle_adjustment import log as ba_log
+
+    collect = _Collect()
+    ba_log.addHandler(collect)
+    ba_log.setLevel(logging.DEBUG)  # the parent's own level decides what is shown
+    ba_log.propagate = False
+    conn.send("ready")
+    while True:
+        try:
+            problem, options = conn.recv()
+        except (EOFError, OSError):  # the parent closed the socket or died
+            return
+        start = time.process_time()
+        try:
+            reply = ("ok", bundle_adjust(problem, **options))
+        except Exception as exc:  # reported to the parent, which optimizes in-process
+            reply = ("error", f"{type(exc).__name__}: {exc}")
+        conn.send((*reply, time.process_time() - start, collect.records))
+        collect.records = []
+
+
+if __name__ == "__main__":
+    _serve(int(sys.argv[1]))

@@ -1,0 +1,90 @@
+"""Bundle adjustment in the helper process (pyvslam.backend.helper) gives the in-process result.
+
+Runs on the demo clip and a synthetic window, so it runs on a fresh clone too.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from pyvslam.backend import helper as helper_module
+from pyvslam.backend.bundle_adjustment import BAProblem, bundle_adjust
+from pyvslam.backend.helper import BundleAdjustHelper, shared_helper
+from pyvslam.backend.synthetic import make_window
+from pyvslam.config import VOConfig, override
+from pyvslam.odometry import VisualOdometry
+
+
+@pytest.fixture()
+def helper():
+    h = BundleAdjustHelper()
+    h.start()
+    assert h.wait_ready(30), "the helper process did not start"
+    yield h
+    h.close()
+
+
+def test_helper_result_equals_in_process_bit_for_bit(helper):
+    problem = make_window(1, n_kf=6, n_points=300, obs_per_point=3.0, outlier_ratio=0.05).problem
+    options = dict(huber_px=2.0, max_iterations=5, gate_px=8.0)
+    here = bundle_adjust(problem, **options)
+    there = helper.solve(problem, **options)
+    assert there is not None and helper.windows == 1 and helper.cpu_seconds > 0
+    for name in ("T_world_cam", "points_xyz", "obs_inlier", "point_valid"):
+        assert np.array_equal(getattr(there, name), getattr(here, name)), name
+    assert (there.iterations, there.final_error) == (here.iterations, here.final_error)
+
+
+def test_helper_log_lines_reach_the_parent_logger(helper, caplog):
+    empty = BAProblem(
+        K=np.eye(3), T_world_cam=np.eye(4)[None].repeat(2, 0), fixed=np.array([True, False]),
+        points_xyz=np.zeros((0, 3)), obs_kf=np.zeros(0, np.int64),
+        obs_point=np.zeros(0, np.int64), obs_uv=np.zeros((0, 2)), obs_sigma=np.zeros(0),
+    )
+    with caplog.at_level(logging.WARNING, logger="pyvslam.backend.bundle_adjustment"):
+        res = helper.solve(empty)
+    assert res is not None and res.iterations == 0
+    assert any("no observation survived gating" in r.getMessage() for r in caplog.records)
+
+
+def test_a_dead_helper_falls_back_to_in_process(helper, caplog):
+    helper._proc.kill()
+    helper._proc.wait()
+    problem = make_window(2, n_kf=4, n_points=100, obs_per_point=3.0).problem
+    with caplog.at_level(logging.WARNING, logger=helper_module.__name__):
+        assert helper.solve(problem) is None
+    assert helper.failed and "died" in caplog.text
+    assert helper.solve(problem) is None  # stays in-process, no second start
+
+
+def test_not_ready_yet_means_in_process():
+    h = BundleAdjustHelper()  # never started
+    problem = make_window(3, n_kf=4, n_points=100, obs_per_point=3.0).problem
+    assert h.solve(problem) is None and h.windows == 0
+
+
+def _trajectory(seq, config, frames=40):
+    from pyvslam.odometry import prepared_frames
+
+    vo = VisualOdometry(seq.camera, config, seed=3)
+    for _, prepared in prepared_frames(vo, seq.frame, range(frames)):
+        vo.process(prepared)
+    return vo.trajectory().T_world_cam
+
+
+def test_vo_with_the_helper_equals_vo_without_it():
+    from pyvslam.datasets import open_sequence
+
+    seq = open_sequence(None)  # the demo clip
+    shared = shared_helper()
+    assert shared.wait_ready(30)
+    before = shared.windows
+    with_helper = _trajectory(seq, VOConfig())
+    used = shared.windows
+    assert used - before >= 5  # the keyframe windows went to the helper
+    without = _trajectory(seq, override(VOConfig(), {"backend.helper_process": False}))
+    assert shared.windows == used  # that run optimized in-process
+    assert len(with_helper) >= 35 and np.array_equal(with_helper, without)
