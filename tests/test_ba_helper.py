@@ -29,7 +29,7 @@ def helper():
 
 def test_helper_result_equals_in_process_bit_for_bit(helper):
     problem = make_window(1, n_kf=6, n_points=300, obs_per_point=3.0, outlier_ratio=0.05).problem
-    options = dict(huber_px=2.0, max_iterations=5, gate_px=8.0)
+    options = {"huber_px": 2.0, "max_iterations": 5, "gate_px": 8.0}
     here = bundle_adjust(problem, **options)
     there = helper.solve(problem, **options)
     assert there is not None and helper.windows == 1 and helper.cpu_seconds > 0

@@ -189,7 +189,7 @@ def _serve(fd: int) -> None:
         start = time.process_time()
         try:
             reply = ("ok", bundle_adjust(problem, **options))
-        except Exception as exc:  # reported to the parent, which optimizes in-process
+        except Exception as exc:  # noqa: BLE001 (reported to the parent, which optimizes here)
             reply = ("error", f"{type(exc).__name__}: {exc}")
         conn.send((*reply, time.process_time() - start, collect.records))
         collect.records = []

@@ -75,8 +75,9 @@ def local_bundle_adjustment(
         obs_uv=uv,
         obs_sigma=config.pixel_sigma * level_sigma(octs, scale_factor),
     )
-    options = dict(huber_px=config.huber_px, max_iterations=config.iterations,
-                   gate_px=config.gate_px)
+    options = {
+        "huber_px": config.huber_px, "max_iterations": config.iterations, "gate_px": config.gate_px
+    }
     res = helper.solve(problem, **options) if helper is not None else None
     if res is None:
         res = bundle_adjust(problem, **options)
