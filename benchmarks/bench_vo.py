@@ -81,6 +81,9 @@ def main() -> None:
     vo = VisualOdometry(seq.camera, cfg, seed=args.seed)
     n = min(len(seq), args.frames) if args.frames else len(seq)
     results, t_read = [], 0.0
+    if vo._ba_helper is not None:
+        vo._ba_helper.wait_ready()  # it starts in the background; a run starts it ~0.3 s early
+        helper_cpu_start, helper_windows_start = vo._ba_helper.cpu_seconds, vo._ba_helper.windows
     t_start, cpu_start = time.perf_counter(), time.process_time()
     # As `pyvslam run`: frames are read, detected and filtered in worker threads ahead of the
     # tracking (features.frontend_thread, on by default; --set features.frontend_thread=false
@@ -96,7 +99,13 @@ def main() -> None:
                 print(
                     f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}"
                 )
+    vo.finish()  # the last deferred window (backend.deferred)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
+    helper = vo._ba_helper  # bundle adjustment in the helper process: its CPU time counts too
+    if helper is not None:
+        cpu += helper.cpu_seconds - helper_cpu_start
+        print(f"bundle adjustment: {helper.windows - helper_windows_start} windows in the helper "
+              "process (backend.helper_process)")
     report(seq, vo, results, wall, t_read, n)
     print(f"cpu {1000 * cpu / n:.1f} ms per frame, load average {os.getloadavg()[0]:.2f}")
 

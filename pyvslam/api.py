@@ -285,6 +285,7 @@ class _RunState:
     def finish(self, partial: bool) -> RunResult:
         if self.result is not None and not partial:
             return self.result
+        self._finish_vo(partial)
         traj, kfs = self.vo.trajectory(), self.vo.keyframe_trajectory()
         ate = None
         gt = getattr(self.sequence, "ground_truth", None)
@@ -299,6 +300,19 @@ class _RunState:
         if self.folder is not None:
             self.write(partial=partial, with_eval=True)
         return self.result
+
+    def _finish_vo(self, partial: bool) -> None:
+        """The odometry's last deferred window (``backend.deferred``) into the map."""
+        finish = getattr(self.vo, "finish", None)
+        if finish is None:
+            return
+        if not partial:
+            finish()
+            return
+        try:  # after an error or an interrupt: the trajectory so far matters more
+            finish()
+        except Exception:
+            log.exception("the last bundle adjustment could not be applied")
 
     def _evaluate(self, traj: Trajectory, gt: Trajectory) -> Any:
         from .errors import EvaluationError

@@ -108,6 +108,10 @@ class BackendConfig:
     # Optimize in a helper process while the front end runs in its own thread (gtsam holds the
     # GIL while it optimizes, which would stop that thread); the same result either way.
     helper_process: bool = True
+    # A keyframe's window is optimized while the next frames are tracked, and written into the
+    # map when the next keyframe is made (as ORB-SLAM's local mapping thread, but always at that
+    # same point, so runs stay repeatable bit for bit); false: before the next frame.
+    deferred: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

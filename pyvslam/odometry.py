@@ -25,7 +25,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .backend.window import local_bundle_adjustment
+from .backend.window import (
+    Window,
+    apply_window,
+    build_window,
+    local_bundle_adjustment,
+    solve_window,
+)
 from .camera import Camera
 from .config import VOConfig
 from .errors import DatasetError
@@ -158,6 +164,7 @@ class VisualOdometry:
         self._lost = 0
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
         self._ba_helper = None  # the process bundle adjustment runs in (backend.helper)
+        self._pending_ba: tuple[Window, int | None, object] | None = None  # backend.deferred
         if self.config.backend.helper_process and self.config.features.frontend_thread:
             from .backend.helper import shared_helper
 
@@ -400,6 +407,10 @@ class VisualOdometry:
     ) -> Keyframe:
         cfg = self.config.mapping
         the_map = self.map
+        if self._pending_ba is not None:  # the last keyframe's window, optimized meanwhile
+            t0 = time.perf_counter()
+            T_wc = self._finish_deferred_ba(T_wc)
+            timings["ba"] += _ms(t0)
         kf = the_map.add_keyframe(frame.index, frame.timestamp, T_wc, kps, uv, point_ids)
         for other in triangulation_partners(the_map, cfg.triangulation_neighbours):
             triangulate_pair(the_map, kf, other, self.K, cfg, self.config.features.scale_factor)
@@ -407,17 +418,53 @@ class VisualOdometry:
         backend = self.config.backend
         if backend.enabled and len(self._keyframes) % max(backend.every_keyframes, 1) == 0:
             t0 = time.perf_counter()
-            local_bundle_adjustment(
-                the_map, self.K, self.config.backend, self.config.features.scale_factor,
-                helper=self._ba_helper,
-            )
-            timings["ba"] = _ms(t0)
+            if backend.deferred:
+                self._start_deferred_ba()
+            else:
+                local_bundle_adjustment(
+                    the_map, self.K, backend, self.config.features.scale_factor,
+                    helper=self._ba_helper,
+                )
+            timings["ba"] += _ms(t0)
             self._T_cw_last = kf.T_cam_world
         the_map.release_old_keyframes(cfg.keep_keyframes)
         self._keyframes.append(kf)
         self._last_ids = kf.point_ids
         self._ref_kf, self._frames_since_kf = kf, 0
         return kf
+
+    def _start_deferred_ba(self) -> None:
+        """Send the current window to the helper (or, without one, optimize it now); its
+        result is written into the map by :meth:`_finish_deferred_ba`."""
+        window = build_window(self.map, self.K, self.config.backend, self.config.features.scale_factor)
+        if window is None:
+            return
+        helper = self._ba_helper
+        ticket = helper.submit(window.problem, **window.options) if helper is not None else None
+        done = solve_window(window) if ticket is None else None
+        self._pending_ba = (window, ticket, done)
+
+    def _finish_deferred_ba(self, T_wc: np.ndarray | None = None) -> np.ndarray | None:
+        """Write the pending window into the map; ``T_wc``, a pose tracked against the map as
+        it was, follows its reference keyframe's correction (returned)."""
+        window, ticket, res = self._pending_ba
+        self._pending_ba = None
+        if res is None:
+            res = self._ba_helper.collect(ticket) if ticket is not None else None
+        if res is None:  # the helper failed: the same optimization, here
+            res = solve_window(window)
+        ref = self._ref_kf
+        before = ref.T_world_cam.copy() if ref is not None else None
+        apply_window(self.map, window, res)
+        if T_wc is None or before is None:
+            return T_wc
+        return ref.T_world_cam @ invert(before) @ T_wc
+
+    def finish(self) -> None:
+        """Write the last deferred window into the map (``backend.deferred``): call after the
+        last frame, before reading the trajectory. Nothing to do otherwise."""
+        if self._pending_ba is not None and self.map is not None:
+            self._finish_deferred_ba()
 
     def _mark_lost(self) -> None:
         self._lost += 1
@@ -434,6 +481,7 @@ class VisualOdometry:
             log.info(
                 "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
             )
+            self.finish()  # the old map's last window, before the map is let go
             self._anchor = invert(self._T_cw_last)
             self.map, self._pending, self._lost = None, None, 0
             self._initialize(frame, kps, uv)

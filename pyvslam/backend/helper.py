@@ -36,13 +36,22 @@ log = logging.getLogger(__name__)
 
 
 class BundleAdjustHelper:
-    """The parent's handle on the helper process (use :func:`shared_helper`)."""
+    """The parent's handle on the helper process (use :func:`shared_helper`).
+
+    Windows go in with :meth:`submit` and their results come back with :meth:`collect`, so
+    the caller can go on between the two (``backend.deferred``); :meth:`solve` does both.
+    The helper answers in the order it was asked; answers for other tickets that arrive while
+    one is awaited are kept until collected.
+    """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._proc: subprocess.Popen | None = None
         self._conn: Connection | None = None
         self._ready = False
+        self._next_ticket = 0
+        self._asked: set[int] = set()  # tickets sent, not answered yet
+        self._answers: dict[int, Any] = {}  # answered, not collected yet
         self.failed = False  # the helper could not start or died: windows stay in-process
         self.cpu_seconds = 0.0  # CPU time the helper spent optimizing, summed over windows
         self.windows = 0  # windows the helper optimized
@@ -50,45 +59,67 @@ class BundleAdjustHelper:
     def start(self) -> None:
         """Start the helper in the background (returns at once; idempotent)."""
         with self._lock:
-            if self._proc is not None or self.failed:
-                return
-            parent_end, child_end = socket.socketpair()
-            try:
-                self._proc = subprocess.Popen(
-                    [sys.executable, "-m", __name__, str(child_end.fileno())],
-                    pass_fds=(child_end.fileno(),),
-                    stdin=subprocess.DEVNULL,
-                    env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"},
-                )
-            except OSError as exc:
-                log.warning("no bundle-adjustment helper process (%s): BA runs in-process", exc)
-                self.failed = True
-                parent_end.close()
-                return
-            finally:
-                child_end.close()
-            self._conn = Connection(parent_end.detach())
+            self._start()
 
-    def solve(self, problem: Any, **options: Any) -> Any | None:
-        """``bundle_adjust(problem, **options)`` computed by the helper, or None when it cannot.
+    def _start(self) -> None:
+        if self._proc is not None or self.failed:
+            return
+        parent_end, child_end = socket.socketpair()
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", __name__, str(child_end.fileno())],
+                pass_fds=(child_end.fileno(),),
+                stdin=subprocess.DEVNULL,
+                env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"},
+            )
+        except OSError as exc:
+            log.warning("no bundle-adjustment helper process (%s): BA runs in-process", exc)
+            self.failed = True
+            parent_end.close()
+            return
+        finally:
+            child_end.close()
+        self._conn = Connection(parent_end.detach())
 
-        None means: not started, not ready yet, or dead; the caller then optimizes in-process.
-        An interrupt while waiting stops the helper (its answer would arrive late) and is
-        re-raised.
-        """
+    def submit(self, problem: Any, **options: Any) -> int | None:
+        """Send ``bundle_adjust(problem, **options)`` to the helper; a ticket, or None when it
+        cannot take it (not ready yet, or dead): the caller then optimizes in-process."""
         with self._lock:
+            self._start()  # again after an interrupt stopped it; nothing when it failed
             if self._conn is None or self.failed or not self._is_ready():
                 return None
+            ticket = self._next_ticket
             try:
-                self._conn.send((problem, options))
-                status, value, cpu, records = self._conn.recv()
-            except (EOFError, OSError) as exc:
-                log.warning("bundle-adjustment helper died (%s): BA runs in-process", exc)
-                self._stop(failed=True)
+                self._conn.send((ticket, problem, options))
+            except OSError as exc:
+                self._died(exc)
                 return None
+            self._next_ticket += 1
+            self._asked.add(ticket)
+            return ticket
+
+    def collect(self, ticket: int | None) -> Any | None:
+        """The result of a submitted window (waits for it), or None when the helper failed.
+
+        An interrupt while waiting stops the helper (its answers would come late) and is
+        re-raised; the next window starts a fresh helper.
+        """
+        if ticket is None:
+            return None
+        with self._lock:
+            try:
+                while ticket not in self._answers and ticket in self._asked:
+                    answer_to, *answer = self._conn.recv()
+                    self._asked.discard(answer_to)
+                    self._answers[answer_to] = answer
+            except (EOFError, OSError) as exc:
+                self._died(exc)
             except BaseException:
-                self._stop(failed=False)  # the next window starts a fresh helper
+                self._stop(failed=False)
                 raise
+            if ticket not in self._answers:
+                return None
+            status, value, cpu, records = self._answers.pop(ticket)
         self.cpu_seconds += cpu
         self.windows += 1
         for name, level, message in records:  # the helper's log lines, as if logged here
@@ -97,6 +128,15 @@ class BundleAdjustHelper:
             log.warning("bundle adjustment failed in the helper (%s): BA runs in-process", value)
             return None
         return value
+
+    def solve(self, problem: Any, **options: Any) -> Any | None:
+        """``bundle_adjust(problem, **options)`` computed by the helper, or None when it cannot
+        (the caller then optimizes in-process)."""
+        return self.collect(self.submit(problem, **options))
+
+    def _died(self, exc: BaseException) -> None:
+        log.warning("bundle-adjustment helper died (%s): BA runs in-process", exc)
+        self._stop(failed=True)
 
     def wait_ready(self, timeout: float = 10.0) -> bool:
         """Wait until the helper can take windows (for tests and benchmarks); whether it can."""
@@ -125,6 +165,7 @@ class BundleAdjustHelper:
             self._proc.kill()
             self._proc.wait()
         self._proc, self._conn, self._ready = None, None, False
+        self._asked.clear()
         self.failed = self.failed or failed
 
     def close(self) -> None:
@@ -183,7 +224,7 @@ def _serve(fd: int) -> None:
     conn.send("ready")
     while True:
         try:
-            problem, options = conn.recv()
+            ticket, problem, options = conn.recv()
         except (EOFError, OSError):  # the parent closed the socket or died
             return
         start = time.process_time()
@@ -191,7 +232,7 @@ def _serve(fd: int) -> None:
             reply = ("ok", bundle_adjust(problem, **options))
         except Exception as exc:  # noqa: BLE001 (reported to the parent, which optimizes here)
             reply = ("error", f"{type(exc).__name__}: {exc}")
-        conn.send((*reply, time.process_time() - start, collect.records))
+        conn.send((ticket, *reply, time.process_time() - start, collect.records))
         collect.records = []
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,7 +18,10 @@ from ..config import BackendConfig
 from ..frontend.features import level_sigma
 from ..frontend.pose import orthonormalize
 from ..mapping.map import Map
-from .helper import BundleAdjustHelper
+
+if TYPE_CHECKING:  # gtsam loads only when a window is optimized
+    from .bundle_adjustment import BAProblem, BAResult
+    from .helper import BundleAdjustHelper
 
 log = logging.getLogger(__name__)
 
@@ -34,26 +38,38 @@ class WindowStats:
     final_error: float
 
 
-def local_bundle_adjustment(
+@dataclass(frozen=True)
+class Window:
+    """One local BA, built from the map (:func:`build_window`), applied by :func:`apply_window`.
+
+    Attributes:
+        keyframes: the window's keyframes, oldest first.
+        point_ids: (P,) map ids of its points; obs_kf, obs_kp: (O,) each observation's
+            keyframe (index into ``keyframes``) and keypoint.
+        problem: what the optimizer gets; options: its keyword arguments.
+    """
+
+    keyframes: list
+    point_ids: np.ndarray
+    obs_kf: np.ndarray
+    obs_kp: np.ndarray
+    problem: BAProblem
+    options: dict
+
+
+def build_window(
     the_map: Map,
     K: np.ndarray,
     config: BackendConfig,
     scale_factor: float,
     n_fixed: int | None = None,
-    helper: BundleAdjustHelper | None = None,
-) -> WindowStats | None:
-    """Optimize the window in place; outlier observations are removed from the map.
+) -> Window | None:
+    """The local BA of the map as it stands: the last ``window_size`` keyframes, the oldest
+    ``n_fixed`` of them fixed (default: the config's; the two-view initialization fixes one).
 
-    Args:
-        n_fixed: how many of the oldest window keyframes to hold fixed (default: the config's;
-            the two-view initialization fixes one, since its second view is what is optimized).
-        helper: a helper process to optimize in (:mod:`.helper`; same result, but the GIL
-            stays free meanwhile); in this process when None or when it cannot.
-
-    Returns:
-        Statistics, or None when the window is too small to optimize.
+    None when the window is too small to optimize.
     """
-    from .bundle_adjustment import BAProblem, bundle_adjust
+    from .bundle_adjustment import BAProblem
 
     kfs = the_map.recent_keyframes(config.window_size)
     if len(kfs) <= config.fixed_keyframes and len(kfs) < 2:
@@ -78,18 +94,59 @@ def local_bundle_adjustment(
     options = {
         "huber_px": config.huber_px, "max_iterations": config.iterations, "gate_px": config.gate_px
     }
-    res = helper.solve(problem, **options) if helper is not None else None
-    if res is None:
-        res = bundle_adjust(problem, **options)
-    for i, kf in enumerate(kfs):
+    return Window(kfs, pids, obs_kf, obs_kp, problem, options)
+
+
+def solve_window(window: Window, helper: BundleAdjustHelper | None = None) -> BAResult:
+    """Optimize a window: in the helper process when there is one that can, else here."""
+    from .bundle_adjustment import bundle_adjust
+
+    res = helper.solve(window.problem, **window.options) if helper is not None else None
+    return res if res is not None else bundle_adjust(window.problem, **window.options)
+
+
+def apply_window(the_map: Map, window: Window, res: BAResult) -> WindowStats:
+    """Write an optimized window into the map; its outlier observations are removed.
+
+    The map must not have changed since :func:`build_window` (keyframes, points and
+    observations; tracking's visible/found counters may have).
+    """
+    fixed = window.problem.fixed
+    for i, kf in enumerate(window.keyframes):
         if not fixed[i]:
             kf.T_world_cam = orthonormalize(res.T_world_cam[i])
+    pids = window.point_ids
     the_map.xyz[pids[res.point_valid]] = res.points_xyz[res.point_valid]
-    _remove_outliers(the_map, kfs, obs_kf, obs_kp, ~res.obs_inlier)
-    n_out = int((~res.obs_inlier).sum())
+    _remove_outliers(the_map, window.keyframes, window.obs_kf, window.obs_kp, ~res.obs_inlier)
     return WindowStats(
-        len(kfs), len(pids), len(obs_point), n_out, res.initial_error, res.final_error
+        len(window.keyframes), len(pids), len(window.obs_kf), int((~res.obs_inlier).sum()),
+        res.initial_error, res.final_error,
     )
+
+
+def local_bundle_adjustment(
+    the_map: Map,
+    K: np.ndarray,
+    config: BackendConfig,
+    scale_factor: float,
+    n_fixed: int | None = None,
+    helper: BundleAdjustHelper | None = None,
+) -> WindowStats | None:
+    """Optimize the window in place: :func:`build_window`, solve, :func:`apply_window`.
+
+    Args:
+        n_fixed: how many of the oldest window keyframes to hold fixed (default: the config's;
+            the two-view initialization fixes one, since its second view is what is optimized).
+        helper: a helper process to optimize in (:mod:`.helper`; same result, but the GIL
+            stays free meanwhile); in this process when None or when it cannot.
+
+    Returns:
+        Statistics, or None when the window is too small to optimize.
+    """
+    window = build_window(the_map, K, config, scale_factor, n_fixed)
+    if window is None:
+        return None
+    return apply_window(the_map, window, solve_window(window, helper))
 
 
 def _observations(the_map: Map, kfs: list):
