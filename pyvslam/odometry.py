@@ -164,7 +164,8 @@ class VisualOdometry:
         self._lost = 0
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
         self._ba_helper = None  # the process bundle adjustment runs in (backend.helper)
-        self._pending_ba: tuple[Window, int | None, object] | None = None  # backend.deferred
+        # backend.deferred_frames: the window being optimized (window, helper ticket, result)
+        self._pending_ba: tuple[Window, int | None, object] | None = None
         if self.config.backend.helper_process and self.config.features.frontend_thread:
             from .backend.helper import shared_helper
 
@@ -354,6 +355,14 @@ class VisualOdometry:
     # ---- tracking -----------------------------------------------------------------------
     def _track(self, frame: Frame, kps: Keypoints, uv: np.ndarray, timings: dict) -> _Outcome:
         the_map = self.map
+        merge_ms = 0.0
+        if (
+            self._pending_ba is not None
+            and self._frames_since_kf + 1 >= self.config.backend.deferred_frames
+        ):  # the last keyframe's window, optimized while the frames since were tracked
+            t0 = time.perf_counter()
+            self._T_cw_last = invert(self._finish_deferred_ba(invert(self._T_cw_last)))
+            merge_ms = _ms(t0)
         t0 = time.perf_counter()
         local = the_map.local_point_ids(self.config.mapping.local_keyframes, also=self._last_ids)
         # While lost, the last velocity still says where a moving camera went (a car keeps
@@ -394,6 +403,7 @@ class VisualOdometry:
         else:
             self._records.append((frame.timestamp, self._ref_kf, self._ref_kf.T_cam_world @ T_wc))
         timings["map"] = _ms(t0) - timings["ba"]
+        timings["ba"] += merge_ms
         return _Outcome(state, T_wc, res.n_matches, res.n_inliers, is_kf)
 
     def _insert_keyframe(
@@ -418,7 +428,7 @@ class VisualOdometry:
         backend = self.config.backend
         if backend.enabled and len(self._keyframes) % max(backend.every_keyframes, 1) == 0:
             t0 = time.perf_counter()
-            if backend.deferred:
+            if backend.deferred_frames > 0:
                 self._start_deferred_ba()
             else:
                 local_bundle_adjustment(
@@ -461,7 +471,7 @@ class VisualOdometry:
         return ref.T_world_cam @ invert(before) @ T_wc
 
     def finish(self) -> None:
-        """Write the last deferred window into the map (``backend.deferred``): call after the
+        """Write the last deferred window into the map (``backend.deferred_frames``): call after the
         last frame, before reading the trajectory. Nothing to do otherwise."""
         if self._pending_ba is not None and self.map is not None:
             self._finish_deferred_ba()

@@ -88,3 +88,49 @@ def test_vo_with_the_helper_equals_vo_without_it():
     without = _trajectory(seq, override(VOConfig(), {"backend.helper_process": False}))
     assert shared.windows == used  # that run optimized in-process
     assert len(with_helper) >= 35 and np.array_equal(with_helper, without)
+
+
+DEFERRED = {"backend.deferred_frames": 100}  # at the next keyframe
+
+
+def _run(seq, changes, frames=60, finish=True):
+    from pyvslam.odometry import prepared_frames
+
+    vo = VisualOdometry(seq.camera, override(VOConfig(), changes), seed=3)
+    for _, prepared in prepared_frames(vo, seq.frame, range(frames)):
+        vo.process(prepared)
+    if finish:
+        vo.finish()
+    return vo
+
+
+def test_deferred_ba_is_the_same_in_the_helper_and_in_process():
+    from pyvslam.datasets import open_sequence
+
+    seq = open_sequence(None)
+    assert shared_helper().wait_ready(30)
+    before = shared_helper().windows
+    there = _run(seq, DEFERRED)
+    assert shared_helper().windows - before >= 5
+    here = _run(seq, {**DEFERRED, "backend.helper_process": False})
+    assert np.array_equal(there.trajectory().T_world_cam, here.trajectory().T_world_cam)
+    assert np.array_equal(there.map_points(), here.map_points())
+
+
+def test_deferred_ba_tracks_the_demo_clip_and_finish_applies_the_last_window():
+    from pyvslam.datasets import open_sequence
+    from pyvslam.evaluation import evaluate
+
+    seq = open_sequence(None)
+    open_end = _run(seq, DEFERRED, finish=False)
+    assert open_end._pending_ba is not None  # the last keyframe's window is still out
+    kf_before = open_end.keyframe_trajectory().T_world_cam
+    open_end.finish()
+    assert open_end._pending_ba is None
+    assert not np.array_equal(open_end.keyframe_trajectory().T_world_cam, kf_before)
+    traj = open_end.trajectory()
+    assert len(traj) >= 55
+    plain = _run(seq, {})
+    ate = evaluate(traj, seq.ground_truth, align="sim3").rmse
+    ate_plain = evaluate(plain.trajectory(), seq.ground_truth, align="sim3").rmse
+    assert ate < 0.35 and ate < 1.5 * ate_plain  # measured: 0.239 and 0.262 m
