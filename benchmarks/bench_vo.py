@@ -6,7 +6,7 @@ Usage:
     python benchmarks/bench_vo.py path/to/rendered/synth/folder
     python benchmarks/bench_vo.py KITTI/07 --config realtime
     python benchmarks/bench_vo.py KITTI/07 --set features.frontend_thread=false   # one thread
-    python benchmarks/bench_vo.py KITTI/07 --set backend.deferred_frames=0   # wait for each BA
+    python benchmarks/bench_vo.py KITTI/07 --set backend.deferred_s=0   # wait for each BA
 
 CPU time per frame (time.process_time, all threads of this process: OpenCV may use two) is
 printed next to wall-clock frames/s, since on a shared machine the wall clock also measures the
@@ -100,7 +100,7 @@ def main() -> None:
                 print(
                     f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}"
                 )
-    vo.finish()  # the last deferred window (backend.deferred_frames)
+    vo.finish()  # the last deferred window (backend.deferred_s)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
     helper = vo._ba_helper  # bundle adjustment in the helper process: its CPU time counts too
     if helper is not None:
@@ -108,7 +108,7 @@ def main() -> None:
         cpu += ba_cpu
         print(f"bundle adjustment in the helper process: {windows} windows, "
               f"{1000 * ba_cpu / max(windows, 1):.1f} ms CPU each "
-              f"(written into the map {vo.config.backend.deferred_frames} frames later)")
+              f"(written into the map up to {vo.config.backend.deferred_s} s later)")
     report(seq, vo, results, wall, t_read, n)
     print(f"cpu {1000 * cpu / n:.1f} ms per frame, load average {os.getloadavg()[0]:.2f}")
 

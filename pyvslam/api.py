@@ -302,7 +302,7 @@ class _RunState:
         return self.result
 
     def _finish_vo(self, partial: bool) -> None:
-        """The odometry's last deferred window (``backend.deferred_frames``) into the map."""
+        """The odometry's last deferred window (``backend.deferred_s``) into the map."""
         finish = getattr(self.vo, "finish", None)
         if finish is None:
             return

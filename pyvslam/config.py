@@ -108,11 +108,12 @@ class BackendConfig:
     # Optimize in a helper process while the front end runs in its own thread (gtsam holds the
     # GIL while it optimizes, which would stop that thread); the same result either way.
     helper_process: bool = True
-    # n > 0: a keyframe's window is optimized while the next frames are tracked, and written
-    # into the map before the n-th of them (or at the next keyframe, if that comes first): as
-    # ORB-SLAM's local mapping thread, but always at that same point, so runs stay repeatable
-    # bit for bit. 0: the window is optimized before the next frame is tracked.
-    deferred_frames: int = 0
+    # A keyframe's window may be optimized while the frames of the next deferred_s seconds (of
+    # the sequence's own time) are tracked: it is written into the map before the first frame
+    # that much later, or at the next keyframe if that comes first. As ORB-SLAM's local mapping
+    # thread, but always at that same point, so runs stay repeatable bit for bit. 0: the window
+    # is optimized before the next frame is tracked.
+    deferred_s: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

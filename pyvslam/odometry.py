@@ -164,7 +164,7 @@ class VisualOdometry:
         self._lost = 0
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
         self._ba_helper = None  # the process bundle adjustment runs in (backend.helper)
-        # backend.deferred_frames: the window being optimized (window, helper ticket, result)
+        # backend.deferred_s: the window being optimized (window, helper ticket, result)
         self._pending_ba: tuple[Window, int | None, object] | None = None
         if self.config.backend.helper_process and self.config.features.frontend_thread:
             from .backend.helper import shared_helper
@@ -358,7 +358,8 @@ class VisualOdometry:
         merge_ms = 0.0
         if (
             self._pending_ba is not None
-            and self._frames_since_kf + 1 >= self.config.backend.deferred_frames
+            and frame.timestamp - self._pending_ba[0].keyframes[-1].timestamp + 1e-6
+            >= self.config.backend.deferred_s
         ):  # the last keyframe's window, optimized while the frames since were tracked
             t0 = time.perf_counter()
             self._T_cw_last = invert(self._finish_deferred_ba(invert(self._T_cw_last)))
@@ -420,6 +421,9 @@ class VisualOdometry:
         if self._pending_ba is not None:  # the last keyframe's window, optimized meanwhile
             t0 = time.perf_counter()
             T_wc = self._finish_deferred_ba(T_wc)
+            # this frame was tracked before the window's outliers went: some points it matched
+            # may have died with them (and their ids would be handed out again)
+            point_ids = the_map.living(point_ids)
             timings["ba"] += _ms(t0)
         kf = the_map.add_keyframe(frame.index, frame.timestamp, T_wc, kps, uv, point_ids)
         for other in triangulation_partners(the_map, cfg.triangulation_neighbours):
@@ -428,7 +432,7 @@ class VisualOdometry:
         backend = self.config.backend
         if backend.enabled and len(self._keyframes) % max(backend.every_keyframes, 1) == 0:
             t0 = time.perf_counter()
-            if backend.deferred_frames > 0:
+            if backend.deferred_s > 0:
                 self._start_deferred_ba()
             else:
                 local_bundle_adjustment(
@@ -446,7 +450,8 @@ class VisualOdometry:
     def _start_deferred_ba(self) -> None:
         """Send the current window to the helper (or, without one, optimize it now); its
         result is written into the map by :meth:`_finish_deferred_ba`."""
-        window = build_window(self.map, self.K, self.config.backend, self.config.features.scale_factor)
+        scale = self.config.features.scale_factor
+        window = build_window(self.map, self.K, self.config.backend, scale)
         if window is None:
             return
         helper = self._ba_helper
@@ -471,10 +476,10 @@ class VisualOdometry:
         return ref.T_world_cam @ invert(before) @ T_wc
 
     def finish(self) -> None:
-        """Write the last deferred window into the map (``backend.deferred_frames``): call after the
+        """Write the last deferred window into the map (``backend.deferred_s``): call after the
         last frame, before reading the trajectory. Nothing to do otherwise."""
         if self._pending_ba is not None and self.map is not None:
-            self._finish_deferred_ba()
+            self._T_cw_last = invert(self._finish_deferred_ba(invert(self._T_cw_last)))
 
     def _mark_lost(self) -> None:
         self._lost += 1

@@ -90,7 +90,7 @@ def test_vo_with_the_helper_equals_vo_without_it():
     assert len(with_helper) >= 35 and np.array_equal(with_helper, without)
 
 
-DEFERRED = {"backend.deferred_frames": 100}  # at the next keyframe
+DEFERRED = {"backend.deferred_s": 100.0}  # at the next keyframe
 
 
 def _run(seq, changes, frames=60, finish=True):
@@ -134,3 +134,26 @@ def test_deferred_ba_tracks_the_demo_clip_and_finish_applies_the_last_window():
     ate = evaluate(traj, seq.ground_truth, align="sim3").rmse
     ate_plain = evaluate(plain.trajectory(), seq.ground_truth, align="sim3").rmse
     assert ate < 0.35 and ate < 1.5 * ate_plain  # measured: 0.239 and 0.262 m
+
+
+def test_a_deferred_window_is_written_before_the_first_frame_deferred_s_later():
+    from pyvslam.datasets import open_sequence
+    from pyvslam.odometry import prepared_frames
+
+    seq = open_sequence(None)  # KITTI timestamps, about 0.104 s apart
+    wait = 0.25
+    vo = VisualOdometry(seq.camera, override(VOConfig(), {"backend.deferred_s": wait}), seed=3)
+    pending_seen, keyframes, waits = 0, 0, set()
+    for _, prepared in prepared_frames(vo, seq.frame, range(40)):
+        r = vo.process(prepared)
+        if vo.map is None or len(vo.map.keyframes) < 3:
+            continue  # the two-view start optimizes at once
+        keyframes += r.is_keyframe
+        since = r.timestamp - vo.map.keyframes[-1].timestamp
+        if since >= wait:
+            assert vo._pending_ba is None, r.index
+        elif vo._pending_ba is not None:
+            pending_seen += 1
+            waits.add(round(since, 3))
+    assert keyframes >= 5 and pending_seen >= keyframes
+    assert max(waits) > 0.2  # windows were out over two frames

@@ -39,7 +39,7 @@ class BundleAdjustHelper:
     """The parent's handle on the helper process (use :func:`shared_helper`).
 
     Windows go in with :meth:`submit` and their results come back with :meth:`collect`, so
-    the caller can go on between the two (``backend.deferred_frames``); :meth:`solve` does both.
+    the caller can go on between the two (``backend.deferred_s``); :meth:`solve` does both.
     The helper answers in the order it was asked; answers for other tickets that arrive while
     one is awaited are kept until collected.
     """

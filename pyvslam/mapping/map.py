@@ -121,6 +121,14 @@ class Map:
                 hit[hit] = ~self.alive[kf.point_ids[hit]]
                 kf.point_ids[hit] = -1
 
+    def living(self, point_ids: np.ndarray) -> np.ndarray:
+        """A copy of ``point_ids`` (-1: none) with the ids of dead points set to -1 too."""
+        out = np.array(point_ids, np.int64)
+        hit = out >= 0
+        hit[hit] = ~self.alive[out[hit]]
+        out[hit] = -1
+        return out
+
     def remove_observations(self, kf: Keyframe, kp_index: np.ndarray) -> None:
         """Forget that ``kf`` sees the points at keypoints ``kp_index``; orphaned points die."""
         pids = kf.point_ids[kp_index]
