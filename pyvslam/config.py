@@ -113,7 +113,7 @@ class BackendConfig:
     # that much later, or at the next keyframe if that comes first. As ORB-SLAM's local mapping
     # thread, but always at that same point, so runs stay repeatable bit for bit. 0: the window
     # is optimized before the next frame is tracked.
-    deferred_s: float = 0.0
+    deferred_s: float = 0.3
 
 
 @dataclasses.dataclass(frozen=True)

@@ -81,7 +81,11 @@ def test_bundle_adjustment_every_second_keyframe(shared_data):
     from pyvslam.odometry import VisualOdometry
 
     seq = open_sequence("KITTI/07", data_root=shared_data)
-    vo = VisualOdometry(seq.camera, resolve_config({"backend.every_keyframes": 2}))
+    # Windows not deferred, so a keyframe's "ba" time is its own window's (a deferred one is
+    # written into the map at a later frame, which then counts the wait).
+    vo = VisualOdometry(
+        seq.camera, resolve_config({"backend.every_keyframes": 2, "backend.deferred_s": 0})
+    )
     results = [vo.process(seq.frame(i)) for i in range(60)]
     tracked_kfs = [r for r in results if r.is_keyframe and r.timings_ms["track"] > 0]
     with_ba = [r for r in tracked_kfs if r.timings_ms["ba"] > 0]
