@@ -33,9 +33,9 @@ from pyvslam.odometry import STAGES, VisualOdometry, prepared_frames
 from pyvslam.types import TrackState
 
 
-def rss_mib() -> float:
-    """Current resident memory of this process in MiB (Linux /proc)."""
-    with open("/proc/self/statm") as f:
+def rss_mib(pid: int | str = "self") -> float:
+    """Current resident memory of a process (this one by default) in MiB (Linux /proc)."""
+    with open(f"/proc/{pid}/statm") as f:
         pages = int(f.read().split()[1])
     return pages * resource.getpagesize() / 2**20
 
@@ -97,8 +97,11 @@ def main() -> None:
             t_read += prepared.read_ms / 1000
             results.append(vo.process(prepared))
             if args.rss and (i + 1) % 100 == 0:
+                proc = getattr(vo._ba_helper, "_proc", None)
+                helper = f", BA helper process {rss_mib(proc.pid):.1f} MiB" if proc else ""
                 print(
-                    f"frame {i + 1}: rss {rss_mib():.1f} MiB, map points {results[-1].n_map_points}"
+                    f"frame {i + 1}: rss {rss_mib():.1f} MiB{helper}, "
+                    f"map points {results[-1].n_map_points}"
                 )
     vo.finish()  # the last deferred window (backend.deferred_s)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start

@@ -1,16 +1,21 @@
-"""Bundle adjustment in a helper process, so that the front-end thread keeps working meanwhile.
+"""Bundle adjustment in a helper process, so that the front end and the tracking keep working.
 
-gtsam's Python bindings hold the GIL while they optimize (about 100 ms per keyframe at
-640x480), and with it they stop the thread that reads and detects the next frames
-(:func:`~pyvslam.odometry.prepared_frames`). Sent to a helper process, the same optimization
-leaves the GIL free while the tracking thread waits for its answer: the front end fills its
-queue of frames meanwhile, on the other core.
+gtsam's Python bindings hold the GIL while they optimize (about 100 ms per keyframe window at
+640x480), and with it they stop every other thread of the process: the one that reads and
+detects the next frames (:func:`~pyvslam.odometry.prepared_frames`), and the tracking. Sent to
+a helper process, the same optimization leaves the GIL free.
 
-Nothing else changes. The helper runs the same function on the same arrays (they travel
-pickled, bit for bit), and the tracking thread waits for the answer at the same point of the
-pipeline, so the trajectory is the one an in-process run gives, bit for bit (tested). When the
-helper is not ready yet (it starts in the background, about 0.3 s) or has died, the window is
-optimized in this process instead, with the same result.
+The odometry uses it in two ways (``backend.deferred_s``). By default it hands a keyframe's
+window over (:meth:`BundleAdjustHelper.submit`) and goes on tracking; the result is collected
+(:meth:`BundleAdjustHelper.collect`) and written into the map at a fixed later frame, so the
+optimization overlaps the tracking of the next frames. With ``deferred_s = 0`` it waits for the
+result at once (:meth:`BundleAdjustHelper.solve`), and only the front-end thread gains.
+
+Either way the helper runs the same function on the same arrays (they travel pickled, bit for
+bit) and the result lands at the same point of the pipeline, so the trajectory is the one an
+in-process optimization gives, bit for bit (tested). When the helper is not ready yet (it starts
+in the background, about 0.3 s) or has died, the window is optimized in this process instead,
+with the same result.
 
 One helper serves every odometry of the process, one window at a time. It is a plain
 ``python -m pyvslam.backend.helper`` child (no multiprocessing bootstrapping, so a user's script
@@ -232,7 +237,10 @@ def _serve(fd: int) -> None:
             reply = ("ok", bundle_adjust(problem, **options))
         except Exception as exc:  # noqa: BLE001 (reported to the parent, which optimizes here)
             reply = ("error", f"{type(exc).__name__}: {exc}")
-        conn.send((ticket, *reply, time.process_time() - start, collect.records))
+        try:
+            conn.send((ticket, *reply, time.process_time() - start, collect.records))
+        except OSError:  # the parent is gone
+            return
         collect.records = []
 
 
