@@ -107,11 +107,16 @@ def main() -> None:
     wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
     helper = vo._ba_helper  # bundle adjustment in the helper process: its CPU time counts too
     if helper is not None:
-        ba_cpu, windows = helper.cpu_seconds - helper_cpu_start, helper.windows - helper_windows_start
+        ba_cpu, windows = (
+            helper.cpu_seconds - helper_cpu_start,
+            helper.windows - helper_windows_start,
+        )
         cpu += ba_cpu
-        print(f"bundle adjustment in the helper process: {windows} windows, "
-              f"{1000 * ba_cpu / max(windows, 1):.1f} ms CPU each "
-              f"(written into the map up to {vo.config.backend.deferred_s} s later)")
+        print(
+            f"bundle adjustment in the helper process: {windows} windows, "
+            f"{1000 * ba_cpu / max(windows, 1):.1f} ms CPU each "
+            f"(written into the map up to {vo.config.backend.deferred_s} s later)"
+        )
     report(seq, vo, results, wall, t_read, n)
     print(f"cpu {1000 * cpu / n:.1f} ms per frame, load average {os.getloadavg()[0]:.2f}")
 

@@ -340,7 +340,11 @@ class VisualOdometry:
         )
         if self.config.backend.enabled:
             local_bundle_adjustment(
-                the_map, self.K, self.config.backend, self.config.features.scale_factor, n_fixed=1,
+                the_map,
+                self.K,
+                self.config.backend,
+                self.config.features.scale_factor,
+                n_fixed=1,
                 helper=self._ba_helper,
             )
         self._keyframes += [kf1, kf2]
@@ -436,7 +440,10 @@ class VisualOdometry:
                 self._start_deferred_ba()
             else:
                 local_bundle_adjustment(
-                    the_map, self.K, backend, self.config.features.scale_factor,
+                    the_map,
+                    self.K,
+                    backend,
+                    self.config.features.scale_factor,
                     helper=self._ba_helper,
                 )
             timings["ba"] += _ms(t0)

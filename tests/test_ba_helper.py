@@ -40,9 +40,14 @@ def test_helper_result_equals_in_process_bit_for_bit(helper):
 
 def test_helper_log_lines_reach_the_parent_logger(helper, caplog):
     empty = BAProblem(
-        K=np.eye(3), T_world_cam=np.eye(4)[None].repeat(2, 0), fixed=np.array([True, False]),
-        points_xyz=np.zeros((0, 3)), obs_kf=np.zeros(0, np.int64),
-        obs_point=np.zeros(0, np.int64), obs_uv=np.zeros((0, 2)), obs_sigma=np.zeros(0),
+        K=np.eye(3),
+        T_world_cam=np.eye(4)[None].repeat(2, 0),
+        fixed=np.array([True, False]),
+        points_xyz=np.zeros((0, 3)),
+        obs_kf=np.zeros(0, np.int64),
+        obs_point=np.zeros(0, np.int64),
+        obs_uv=np.zeros((0, 2)),
+        obs_sigma=np.zeros(0),
     )
     with caplog.at_level(logging.WARNING, logger="pyvslam.backend.bundle_adjustment"):
         res = helper.solve(empty)

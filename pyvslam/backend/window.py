@@ -92,7 +92,9 @@ def build_window(
         obs_sigma=config.pixel_sigma * level_sigma(octs, scale_factor),
     )
     options = {
-        "huber_px": config.huber_px, "max_iterations": config.iterations, "gate_px": config.gate_px
+        "huber_px": config.huber_px,
+        "max_iterations": config.iterations,
+        "gate_px": config.gate_px,
     }
     return Window(kfs, pids, obs_kf, obs_kp, problem, options)
 
@@ -119,8 +121,12 @@ def apply_window(the_map: Map, window: Window, res: BAResult) -> WindowStats:
     the_map.xyz[pids[res.point_valid]] = res.points_xyz[res.point_valid]
     _remove_outliers(the_map, window.keyframes, window.obs_kf, window.obs_kp, ~res.obs_inlier)
     return WindowStats(
-        len(window.keyframes), len(pids), len(window.obs_kf), int((~res.obs_inlier).sum()),
-        res.initial_error, res.final_error,
+        len(window.keyframes),
+        len(pids),
+        len(window.obs_kf),
+        int((~res.obs_inlier).sum()),
+        res.initial_error,
+        res.final_error,
     )
 
 
