@@ -35,6 +35,7 @@ import sys
 import threading
 import time
 from multiprocessing.connection import Connection
+from pathlib import Path
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -70,14 +71,23 @@ class BundleAdjustHelper:
         if self._proc is not None or self.failed:
             return
         parent_end, child_end = socket.socketpair()
+        # the child imports this very package, wherever it came from (an install, a checkout)
+        package_root = str(Path(__file__).resolve().parents[2])
+        path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)
+        env = {
+            **os.environ,
+            "PYTHONPATH": path,
+            "OMP_NUM_THREADS": "1",
+            "OPENBLAS_NUM_THREADS": "1",
+        }
         try:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", __name__, str(child_end.fileno())],
                 pass_fds=(child_end.fileno(),),
                 stdin=subprocess.DEVNULL,
-                env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"},
+                env=env,
             )
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # ValueError: no pass_fds (Windows)
             log.warning("no bundle-adjustment helper process (%s): BA runs in-process", exc)
             self.failed = True
             parent_end.close()
