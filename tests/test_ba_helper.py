@@ -6,6 +6,7 @@ Runs on the demo clip and a synthetic window, so it runs on a fresh clone too.
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 import pytest
@@ -162,3 +163,25 @@ def test_a_deferred_window_is_written_before_the_first_frame_deferred_s_later():
             waits.add(round(since, 3))
     assert keyframes >= 5 and pending_seen >= keyframes
     assert max(waits) > 0.2  # windows were out over two frames
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="os.fork is POSIX only")
+def test_a_forked_child_does_not_share_the_parents_helper(helper):
+    problem = make_window(4, n_kf=5, n_points=200, obs_per_point=3.0).problem
+    here = bundle_adjust(problem)
+    pid = os.fork()
+    if pid == 0:  # the child: its own helper (or in-process), never the parent's socket
+        ok = False
+        try:
+            res = helper.solve(problem)  # starts the child's own helper: not ready yet, None
+            ok = res is None and helper._pid == os.getpid()
+            ok = ok and helper.wait_ready(30)
+            res = helper.solve(problem)
+            ok = ok and res is not None and np.array_equal(res.points_xyz, here.points_xyz)
+            helper.close()
+        finally:
+            os._exit(0 if ok else 1)
+    parent = helper.solve(problem)  # meanwhile, on the parent's own socket
+    _, status = os.waitpid(pid, 0)
+    assert os.WEXITSTATUS(status) == 0
+    assert parent is not None and np.array_equal(parent.points_xyz, here.points_xyz)

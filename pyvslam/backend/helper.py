@@ -51,6 +51,7 @@ class BundleAdjustHelper:
     """
 
     def __init__(self) -> None:
+        self._pid = os.getpid()  # the process this handle belongs to (see _adopt)
         self._lock = threading.Lock()
         self._proc: subprocess.Popen | None = None
         self._conn: Connection | None = None
@@ -64,8 +65,20 @@ class BundleAdjustHelper:
 
     def start(self) -> None:
         """Start the helper in the background (returns at once; idempotent)."""
+        self._adopt()
         with self._lock:
             self._start()
+
+    def _adopt(self) -> None:
+        """After a fork, let go of the parent's helper (its socket is the parent's to use) and
+        start afresh in this process; windows the parent had sent are optimized here."""
+        if self._pid == os.getpid():
+            return
+        self._pid, self._lock = os.getpid(), threading.Lock()  # the lock may have been held
+        if self._conn is not None:
+            self._conn.close()  # this process's copy of the descriptor only
+        self._proc, self._conn, self._ready = None, None, False
+        self._asked, self._answers = set(), {}
 
     def _start(self) -> None:
         if self._proc is not None or self.failed:
@@ -99,6 +112,7 @@ class BundleAdjustHelper:
     def submit(self, problem: Any, **options: Any) -> int | None:
         """Send ``bundle_adjust(problem, **options)`` to the helper; a ticket, or None when it
         cannot take it (not ready yet, or dead): the caller then optimizes in-process."""
+        self._adopt()
         with self._lock:
             self._start()  # again after an interrupt stopped it; nothing when it failed
             if self._conn is None or self.failed or not self._is_ready():
@@ -119,6 +133,7 @@ class BundleAdjustHelper:
         An interrupt while waiting stops the helper (its answers would come late) and is
         re-raised; the next window starts a fresh helper.
         """
+        self._adopt()
         if ticket is None:
             return None
         with self._lock:
@@ -185,6 +200,7 @@ class BundleAdjustHelper:
 
     def close(self) -> None:
         """Stop the helper (it exits when its socket closes)."""
+        self._adopt()
         with self._lock:
             if self._conn is not None:
                 self._conn.close()
@@ -201,6 +217,15 @@ class BundleAdjustHelper:
 
 _shared: BundleAdjustHelper | None = None
 _shared_lock = threading.Lock()
+
+
+def _after_fork_in_child() -> None:
+    global _shared_lock
+    _shared_lock = threading.Lock()  # it may have been held by another thread at the fork
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def shared_helper() -> BundleAdjustHelper:
@@ -236,7 +261,10 @@ def _serve(fd: int) -> None:
     ba_log.addHandler(collect)
     ba_log.setLevel(logging.DEBUG)  # the parent's own level decides what is shown
     ba_log.propagate = False
-    conn.send("ready")
+    try:
+        conn.send("ready")
+    except OSError:  # the parent is gone already
+        return
     while True:
         try:
             ticket, problem, options = conn.recv()
