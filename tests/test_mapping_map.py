@@ -99,3 +99,12 @@ def test_culling_removes_young_points_rarely_found():
     m.found[ids] = [1, 5, 9]  # 10%, 50%, 90% of the frames that should have seen them
     removed = cull_recent_points(m, 1, MappingConfig(cull_found_ratio=0.25))
     assert removed == 1 and m.alive.tolist()[:3] == [False, True, True]
+
+
+def test_living_forgets_the_ids_of_dead_points():
+    m = Map()
+    ids = m.add_points(np.zeros((4, 3)), np.zeros((4, 32), np.uint8), 0, n_obs=1)
+    m.remove_points(ids[[1, 3]])
+    tracked = np.array([ids[0], -1, ids[1], ids[2], ids[3]])
+    assert m.living(tracked).tolist() == [ids[0], -1, -1, ids[2], -1]
+    assert tracked.tolist() == [ids[0], -1, ids[1], ids[2], ids[3]]  # a copy

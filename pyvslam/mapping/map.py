@@ -117,9 +117,7 @@ class Map:
         self.alive[ids] = False
         for kf in self.keyframes:
             if kf.has_data:
-                hit = kf.point_ids >= 0
-                hit[hit] = ~self.alive[kf.point_ids[hit]]
-                kf.point_ids[hit] = -1
+                kf.point_ids[:] = self.living(kf.point_ids)  # in place: others hold the array
 
     def living(self, point_ids: np.ndarray) -> np.ndarray:
         """A copy of ``point_ids`` (-1: none) with the ids of dead points set to -1 too."""
