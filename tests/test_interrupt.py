@@ -81,10 +81,37 @@ def test_sigint_leaves_a_valid_partial_run(tmp_path):
     out, log = tmp_path / "out", tmp_path / "log.txt"
     proc = start(["run", "--max-frames", "60", "--out", str(out), *FAST], log, tmp_path)
     wait_for(lambda: frames_shown(log) >= 2, proc, "two frames were processed")
+    helpers = _helper_children(proc.pid)
+    if helpers:  # a terminal's Ctrl-C reaches the bundle-adjustment helper too: it ignores it
+        os.kill(helpers[0], signal.SIGINT)
+        time.sleep(0.2)
+        assert Path(f"/proc/{helpers[0]}").exists()
     proc.send_signal(signal.SIGINT)
     assert finish(proc) == 130
     assert_valid_partial(out)
     assert "interrupted" in log.read_text(errors="replace")
+    if helpers is None:
+        return  # no /proc children list here
+    assert len(helpers) == 1  # pyvslam.backend.helper, started by the run; it goes with it
+    deadline = time.monotonic() + 10
+    while Path(f"/proc/{helpers[0]}").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not Path(f"/proc/{helpers[0]}").exists(), "the helper outlived its run"
+
+
+def _helper_children(pid: int) -> list[int] | None:
+    """Pids of the BA helper processes started by process ``pid`` (None without Linux's
+    /proc children list)."""
+    listing = Path(f"/proc/{pid}/task/{pid}/children")
+    if not listing.exists():
+        return None
+    children = listing.read_text().split()
+    out = []
+    for child in children:
+        cmdline = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+        if b"pyvslam.backend.helper" in cmdline:
+            out.append(int(child))
+    return out
 
 
 def test_second_run_on_the_same_folder_is_refused_then_sigterm(tmp_path):
