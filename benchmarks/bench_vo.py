@@ -8,8 +8,8 @@ Usage:
     python benchmarks/bench_vo.py KITTI/07 --set features.frontend_thread=false   # one thread
     python benchmarks/bench_vo.py KITTI/07 --set backend.deferred_s=0   # wait for each BA
 
-CPU time per frame (time.process_time, all threads of this process: OpenCV may use two) is
-printed next to wall-clock frames/s, since on a shared machine the wall clock also measures the
+CPU time per frame (time.process_time, all threads of this process: OpenCV may use two; plus
+the bundle-adjustment helper process's) is printed next to wall-clock frames/s, since on a shared machine the wall clock also measures the
 other jobs.
 """
 
@@ -83,7 +83,8 @@ def main() -> None:
     n = min(len(seq), args.frames) if args.frames else len(seq)
     results, t_read = [], 0.0
     if vo._ba_helper is not None:
-        vo._ba_helper.wait_ready()  # it starts in the background; a run starts it ~0.3 s early
+        # It starts in the background (~0.3 s); a run's windows before that stay in-process.
+        vo._ba_helper.wait_ready()
         helper_cpu_start, helper_windows_start = vo._ba_helper.cpu_seconds, vo._ba_helper.windows
     t_start, cpu_start = time.perf_counter(), time.process_time()
     # As `pyvslam run`: frames are read, detected and filtered in worker threads ahead of the
