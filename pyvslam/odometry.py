@@ -164,8 +164,8 @@ class VisualOdometry:
         self._lost = 0
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
         self._ba_helper = None  # the process bundle adjustment runs in (backend.helper)
-        # backend.deferred_s: the window being optimized (window, helper ticket, result)
-        self._pending_ba: tuple[Window, int | None, object] | None = None
+        # backend.deferred_s: the window being optimized (window, helper ticket or None)
+        self._pending_ba: tuple[Window, int | None] | None = None
         if self.config.backend.helper_process and self.config.features.frontend_thread:
             from .backend.helper import shared_helper
 
@@ -455,32 +455,27 @@ class VisualOdometry:
         return kf
 
     def _start_deferred_ba(self) -> None:
-        """Send the current window to the helper (or, without one, optimize it now); its
-        result is written into the map by :meth:`_finish_deferred_ba`."""
+        """Send the current window to the helper; :meth:`_finish_deferred_ba` writes its result
+        into the map (optimizing it there, in-process, when no helper took it)."""
         scale = self.config.features.scale_factor
         window = build_window(self.map, self.K, self.config.backend, scale)
         if window is None:
             return
         helper = self._ba_helper
         ticket = helper.submit(window.problem, **window.options) if helper is not None else None
-        done = solve_window(window) if ticket is None else None
-        self._pending_ba = (window, ticket, done)
+        self._pending_ba = (window, ticket)
 
-    def _finish_deferred_ba(self, T_wc: np.ndarray | None = None) -> np.ndarray | None:
+    def _finish_deferred_ba(self, T_wc: np.ndarray) -> np.ndarray:
         """Write the pending window into the map; ``T_wc``, a pose tracked against the map as
         it was, follows its reference keyframe's correction (returned)."""
-        window, ticket, res = self._pending_ba
+        window, ticket = self._pending_ba
         self._pending_ba = None
-        if res is None:
-            res = self._ba_helper.collect(ticket) if ticket is not None else None
-        if res is None:  # the helper failed: the same optimization, here
+        res = self._ba_helper.collect(ticket) if ticket is not None else None
+        if res is None:  # no helper took it, or it failed: the same optimization, here
             res = solve_window(window)
-        ref = self._ref_kf
-        before = ref.T_world_cam.copy() if ref is not None else None
+        before = self._ref_kf.T_world_cam.copy()  # the window's newest keyframe
         apply_window(self.map, window, res)
-        if T_wc is None or before is None:
-            return T_wc
-        return ref.T_world_cam @ invert(before) @ T_wc
+        return self._ref_kf.T_world_cam @ invert(before) @ T_wc
 
     def finish(self) -> None:
         """Write the last deferred window into the map (``backend.deferred_s``): call after the
