@@ -67,33 +67,10 @@ def test_a_dead_helper_falls_back_to_in_process(helper, caplog):
 
 
 def test_not_ready_yet_means_in_process():
-    h = BundleAdjustHelper()  # never started
+    h = BundleAdjustHelper()  # not started: solve starts it, and it is not ready yet
     problem = make_window(3, n_kf=4, n_points=100, obs_per_point=3.0).problem
     assert h.solve(problem) is None and h.windows == 0
-
-
-def _trajectory(seq, config, frames=40):
-    from pyvslam.odometry import prepared_frames
-
-    vo = VisualOdometry(seq.camera, config, seed=3)
-    for _, prepared in prepared_frames(vo, seq.frame, range(frames)):
-        vo.process(prepared)
-    return vo.trajectory().T_world_cam
-
-
-def test_vo_with_the_helper_equals_vo_without_it():
-    from pyvslam.datasets import open_sequence
-
-    seq = open_sequence(None)  # the demo clip
-    shared = shared_helper()
-    assert shared.wait_ready(30)
-    before = shared.windows
-    with_helper = _trajectory(seq, VOConfig())
-    used = shared.windows
-    assert used - before >= 5  # the keyframe windows went to the helper
-    without = _trajectory(seq, override(VOConfig(), {"backend.helper_process": False}))
-    assert shared.windows == used  # that run optimized in-process
-    assert len(with_helper) >= 35 and np.array_equal(with_helper, without)
+    h.close()
 
 
 DEFERRED = {"backend.deferred_s": 100.0}  # at the next keyframe
@@ -108,6 +85,21 @@ def _run(seq, changes, frames=60, finish=True):
     if finish:
         vo.finish()
     return vo
+
+
+def test_vo_with_the_helper_equals_vo_without_it():
+    from pyvslam.datasets import open_sequence
+
+    seq = open_sequence(None)  # the demo clip
+    shared = shared_helper()
+    assert shared.wait_ready(30)
+    before = shared.windows
+    with_helper = _run(seq, {}, frames=40).trajectory().T_world_cam
+    used = shared.windows
+    assert used - before >= 5  # the keyframe windows went to the helper
+    without = _run(seq, {"backend.helper_process": False}, frames=40).trajectory().T_world_cam
+    assert shared.windows == used  # that run optimized in-process
+    assert len(with_helper) >= 35 and np.array_equal(with_helper, without)
 
 
 def test_deferred_ba_is_the_same_in_the_helper_and_in_process():
@@ -136,7 +128,7 @@ def test_deferred_ba_tracks_the_demo_clip_and_finish_applies_the_last_window():
     assert not np.array_equal(open_end.keyframe_trajectory().T_world_cam, kf_before)
     traj = open_end.trajectory()
     assert len(traj) >= 55
-    plain = _run(seq, {})
+    plain = _run(seq, {"backend.deferred_s": 0})  # each window waited for
     ate = evaluate(traj, seq.ground_truth, align="sim3").rmse
     ate_plain = evaluate(plain.trajectory(), seq.ground_truth, align="sim3").rmse
     assert ate < 0.35 and ate < 1.5 * ate_plain  # measured: 0.239 and 0.262 m
