@@ -303,14 +303,11 @@ class _RunState:
 
     def _finish_vo(self, partial: bool) -> None:
         """The odometry's last deferred window (``backend.deferred_s``) into the map."""
-        finish = getattr(self.vo, "finish", None)
-        if finish is None:
-            return
         if not partial:
-            finish()
+            self.vo.finish()
             return
         try:  # after an error or an interrupt: the trajectory so far matters more
-            finish()
+            self.vo.finish()
         except Exception:
             log.exception("the last bundle adjustment could not be applied")
 
