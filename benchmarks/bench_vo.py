@@ -82,10 +82,13 @@ def main() -> None:
     vo = VisualOdometry(seq.camera, cfg, seed=args.seed)
     n = min(len(seq), args.frames) if args.frames else len(seq)
     results, t_read = [], 0.0
-    if vo._ba_helper is not None:
+    if vo.mapper.helper is not None:
         # It starts in the background (~0.3 s); a run's windows before that stay in-process.
-        vo._ba_helper.wait_ready()
-        helper_cpu_start, helper_windows_start = vo._ba_helper.cpu_seconds, vo._ba_helper.windows
+        vo.mapper.helper.wait_ready()
+        helper_cpu_start, helper_windows_start = (
+            vo.mapper.helper.cpu_seconds,
+            vo.mapper.helper.windows,
+        )
     t_start, cpu_start = time.perf_counter(), time.process_time()
     # As `pyvslam run`: frames are read, detected and filtered in worker threads ahead of the
     # tracking (features.frontend_thread, on by default; --set features.frontend_thread=false
@@ -98,7 +101,7 @@ def main() -> None:
             t_read += prepared.read_ms / 1000
             results.append(vo.process(prepared))
             if args.rss and (i + 1) % 100 == 0:
-                proc = getattr(vo._ba_helper, "_proc", None)
+                proc = getattr(vo.mapper.helper, "_proc", None)
                 helper = f", BA helper process {rss_mib(proc.pid):.1f} MiB" if proc else ""
                 print(
                     f"frame {i + 1}: rss {rss_mib():.1f} MiB{helper}, "
@@ -106,7 +109,7 @@ def main() -> None:
                 )
     vo.finish()  # the last deferred window (backend.deferred_s)
     wall, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
-    helper = vo._ba_helper  # bundle adjustment in the helper process: its CPU time counts too
+    helper = vo.mapper.helper  # bundle adjustment in the helper process: its CPU time counts too
     if helper is not None:
         ba_cpu, windows = (
             helper.cpu_seconds - helper_cpu_start,

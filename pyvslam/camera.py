@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from .errors import CameraError
+from .geometry import project
 
 
 @dataclass(frozen=True)
@@ -63,12 +64,7 @@ class Camera:
 
     def project(self, points_cam: np.ndarray) -> np.ndarray:
         """Camera-frame points (N, 3) -> ideal (undistorted) pixels (N, 2) float64."""
-        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-        z = p[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = self.fx * p[:, 0] / z + self.cx
-            v = self.fy * p[:, 1] / z + self.cy
-        return np.stack([u, v], axis=1)
+        return project(self.K, np.asarray(points_cam, dtype=np.float64).reshape(-1, 3))[0]
 
     def scaled(self, factor: float) -> Camera:
         """The same camera for images resized by ``factor``."""

@@ -48,6 +48,10 @@ class ModelError(FilterError):
     """A detector model file is missing, corrupt or does not fit the filter."""
 
 
+class MapError(PyVslamError):
+    """The map was written against its rules (a program error, never bad input)."""
+
+
 class OutputError(PyVslamError):
     """A results folder cannot be written, or is in use by another run."""
 

@@ -1,11 +1,17 @@
-"""VisualOdometry: per frame, detect -> filter -> track -> map -> local bundle adjustment.
+"""VisualOdometry: per frame, front end -> tracking -> local mapping; the parts wired together.
 
-Detection leaves out the keypoints of repeated texture (a near-identical twin close by, see
-:meth:`~pyvslam.frontend.features.OrbExtractor.detect_distinct`), in filtered and unfiltered
-runs alike; the filter sees the keypoints detection returns.
+The parts, each in its own module:
 
-One call of :meth:`VisualOdometry.process` per frame. Every expected failure (a black frame,
-too few features, tracking lost) becomes a :class:`~pyvslam.types.TrackState` in the returned
+- :class:`~pyvslam.frontend.pipeline.FrontEnd`: detect, filter, undistort (no map access);
+- :class:`~pyvslam.frontend.tracker.Tracker`: the pose of one frame against the local map;
+- :class:`~pyvslam.mapping.local_mapper.LocalMapper`: keyframe insertion, triangulation,
+  culling and the (deferred) local bundle adjustment;
+- :func:`~pyvslam.frontend.initializer.initialize_two_view`: the first map.
+
+This class keeps what happens between them: the motion model, the keyframe decision, the loss
+and reinitialization policy, and the record of every frame's pose. One call of
+:meth:`VisualOdometry.process` per frame. Every expected failure (a black frame, too few
+features, tracking lost) becomes a :class:`~pyvslam.types.TrackState` in the returned
 :class:`FrameResult` and a count in ``counts``; only program errors (a filter returning a wrong
 mask) raise. Non-keyframe poses are stored relative to their reference keyframe, so bundle
 adjustment corrections carry over to them in :meth:`VisualOdometry.trajectory`.
@@ -13,43 +19,25 @@ adjustment corrections carry over to them in :meth:`VisualOdometry.trajectory`.
 
 from __future__ import annotations
 
-import dataclasses
-import itertools
 import logging
 import time
-from collections import deque
-from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from .backend.window import (
-    Window,
-    apply_window,
-    build_window,
-    local_bundle_adjustment,
-    solve_window,
-)
 from .camera import Camera
 from .config import VOConfig
-from .errors import DatasetError
-from .filters import KeypointFilter, validate_detection_mask, validate_keep_mask
-from .frontend.features import OrbExtractor
 from .frontend.initializer import TwoViewResult, initialize_two_view
 from .frontend.matching import match_brute_force
-from .frontend.pose import orthonormalize
-from .frontend.tracker import Tracker
-from .mapping.keyframes import (
-    cull_recent_points,
-    need_keyframe,
-    reference_tracked,
-    triangulation_partners,
-)
-from .mapping.map import Keyframe, Map, invert
-from .mapping.triangulation import triangulate_pair
+from .frontend.pipeline import Corners, FrontEnd, PreparedFrame, ms_since, prepared_frames
+from .frontend.tracker import Tracker, TrackResult
+from .geometry import fraction, invert, orthonormalize
+from .mapping.keyframes import need_keyframe, reference_tracked
+from .mapping.local_mapper import LocalMapper
+from .mapping.map import Keyframe, Map
 from .types import Frame, Keypoints, TrackState, Trajectory
+
+__all__ = ["STAGES", "Corners", "FrameResult", "PreparedFrame", "VisualOdometry", "prepared_frames"]
 
 log = logging.getLogger(__name__)
 
@@ -73,29 +61,6 @@ class FrameResult:
     is_keyframe: bool
     timings_ms: dict[str, float]  # keys: detect, filter, track, map, ba
     filter_stats: dict | None
-
-
-@dataclass(frozen=True)
-class Corners:
-    """ORB's candidate corners of one frame (:meth:`VisualOdometry.corners`)."""
-
-    found: tuple[list, np.ndarray]  # (cv2.KeyPoint list, (N, 2) positions)
-    ms: float  # time taken, counted in the frame's detect time
-
-
-@dataclass(frozen=True)
-class PreparedFrame:
-    """One frame after the front end (:meth:`VisualOdometry.prepare`), ready for tracking."""
-
-    frame: Frame
-    keypoints: Keypoints  # after the filter
-    uv: np.ndarray  # (N, 2) undistorted pixel coordinates of the keypoints
-    n_detected: int  # before the filter (repeated texture already left out)
-    n_repeated: int  # left out as repeated texture (OrbExtractor.detect_distinct)
-    filter_stats: dict | None
-    detect_ms: float
-    filter_ms: float
-    read_ms: float = 0.0  # set by prepared_frames: decoding the image
 
 
 @dataclass
@@ -132,16 +97,14 @@ class VisualOdometry:
         self,
         camera: Camera,
         config: VOConfig | None = None,
-        keypoint_filter: KeypointFilter | None = None,
+        keypoint_filter=None,
         seed: int = 0,
     ) -> None:
         self.camera = camera
         self.config = config or VOConfig()
-        self.keypoint_filter = keypoint_filter
         self.seed = seed
         self.K = camera.K
-        self._extractor = OrbExtractor(self.config.features)
-        self._corner_extractor = OrbExtractor(self.config.features)  # for the reading thread
+        self.front_end = FrontEnd(camera, self.config.features, keypoint_filter)
         self._tracker = Tracker(
             self.config.tracking,
             self.K,
@@ -149,6 +112,10 @@ class VisualOdometry:
             self.config.features.scale_factor,
             seed,
         )
+        helper = None
+        if self.config.backend.helper_process and self.config.features.frontend_thread:
+            from .backend.helper import shared_helper as helper  # started on the first window
+        self.mapper = LocalMapper(self.K, self.config, helper)
         self.map: Map | None = None
         self.breaks: list[dict] = []
         self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
@@ -163,48 +130,20 @@ class VisualOdometry:
         self._frames_since_kf = 0
         self._lost = 0
         self._anchor: np.ndarray | None = None  # where a new map starts after a loss
-        self._ba_helper = None  # the process bundle adjustment runs in (backend.helper)
-        # backend.deferred_s: the window being optimized (window, helper ticket or None)
-        self._pending_ba: tuple[Window, int | None] | None = None
-        if self.config.backend.helper_process and self.config.features.frontend_thread:
-            from .backend.helper import shared_helper
 
-            self._ba_helper = shared_helper()  # starts in the background, ready in ~0.3 s
+    @property
+    def keypoint_filter(self):
+        """The filter the front end asks on every frame (None: keep every keypoint)."""
+        return self.front_end.keypoint_filter
 
     # ---- per frame ----------------------------------------------------------------------
     def corners(self, frame: Frame) -> Corners | None:
-        """ORB's candidate corners of a frame, the first step of :meth:`prepare`.
-
-        It reads only the image (with its own ORB objects), so :func:`prepared_frames` runs it
-        in the thread that decodes the images. None when the filter sets a detection mask: the
-        filter is then asked in :meth:`prepare`, in frame order.
-        """
-        if self._uses_detection_mask():
-            return None
-        t0 = time.perf_counter()
-        found = self._corner_extractor.candidates(frame.image, None)
-        return Corners(found, _ms(t0))
+        """ORB's candidate corners of a frame (:meth:`FrontEnd.corners`)."""
+        return self.front_end.corners(frame)
 
     def prepare(self, frame: Frame, corners: Corners | None = None) -> PreparedFrame:
-        """The front end of one frame: detect, filter, undistort.
-
-        It reads only the image (and the filter's own state), never the map, so
-        :func:`prepared_frames` can run it in a worker thread a frame or two ahead of
-        :meth:`process`; called in frame order, it gives the same result in any thread.
-        ``corners`` is what :meth:`corners` found for this frame, if it ran already.
-        """
-        flt = self.keypoint_filter
-        if flt is not None and hasattr(flt, "on_frame"):
-            flt.on_frame(frame.index, frame.timestamp)  # a filter that must know which frame
-        t0 = time.perf_counter()
-        kps, n_repeated = self._detect(frame.image, corners)
-        detect_ms = _ms(t0) + (corners.ms if corners is not None else 0.0)
-        n_detected = len(kps)
-        t0 = time.perf_counter()
-        kps, stats = self._filter(frame.image, kps)
-        filter_ms = _ms(t0)
-        uv = self.camera.undistort_points(kps.points_xy)
-        return PreparedFrame(frame, kps, uv, n_detected, n_repeated, stats, detect_ms, filter_ms)
+        """The front end of one frame: detect, filter, undistort (:meth:`FrontEnd.prepare`)."""
+        return self.front_end.prepare(frame, corners)
 
     def process(self, frame: Frame | PreparedFrame) -> FrameResult:
         """Estimate the pose of one frame; never raises for an expected per-frame failure.
@@ -218,11 +157,11 @@ class VisualOdometry:
         if len(kps) < self.config.features.min_keypoints:
             out = _Outcome(TrackState.NOT_INITIALIZED if self.map is None else TrackState.LOST)
             if self.map is not None:
-                self._mark_lost()
+                self._lost += 1
         elif self.map is None:
             t0 = time.perf_counter()
             out = self._initialize(frame, kps, uv)
-            timings["map"] = _ms(t0)
+            timings["map"] = ms_since(t0)
         else:
             out = self._track(frame, kps, uv, timings)
         self.counts[out.state.name] += 1
@@ -241,34 +180,6 @@ class VisualOdometry:
             timings_ms=timings,
             filter_stats=prep.filter_stats,
         )
-
-    def _uses_detection_mask(self) -> bool:
-        flt = self.keypoint_filter
-        return (
-            flt is not None
-            and self.config.features.use_detection_mask
-            and hasattr(flt, "detection_mask")
-        )
-
-    def _detect(self, image: np.ndarray, corners: Corners | None) -> tuple[Keypoints, int]:
-        """(keypoints, how many were left out as repeated texture)."""
-        mask = None
-        if self._uses_detection_mask():
-            flt = self.keypoint_filter
-            mask = validate_detection_mask(flt, flt.detection_mask(image), image.shape)
-        lo, hi, _, _ = cv2.minMaxLoc(image)
-        if hi - lo < 2:  # blank frame: nothing to detect (minMaxLoc: 10x cheaper than std)
-            return Keypoints.empty(), 0
-        found = corners.found if corners is not None else None
-        return self._extractor.detect_distinct(image, mask, found)
-
-    def _filter(self, image: np.ndarray, kps: Keypoints) -> tuple[Keypoints, dict | None]:
-        flt = self.keypoint_filter
-        if flt is None:
-            return kps, None
-        keep = validate_keep_mask(flt, flt.keep(image, kps.points_xy, kps.sizes), len(kps))
-        stats = flt.stats() if hasattr(flt, "stats") else None
-        return kps.subset(keep), stats
 
     # ---- initialization -----------------------------------------------------------------
     def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
@@ -297,7 +208,6 @@ class VisualOdometry:
             )
             return _Outcome(state, n_matches=len(pairs))
         T_wc = self._build_map(ref, frame, kps, uv, pairs[res.match_index], res)
-        first = not self.breaks
         log.info(
             "initialized (%s) on frames %d and %d with %d points",
             res.model,
@@ -305,13 +215,8 @@ class VisualOdometry:
             frame.index,
             self.map.n_points,
         )
-        return _Outcome(
-            TrackState.OK if first else TrackState.REINITIALIZED,
-            T_wc,
-            len(pairs),
-            len(res.match_index),
-            True,
-        )
+        state = TrackState.OK if not self.breaks else TrackState.REINITIALIZED
+        return _Outcome(state, T_wc, len(pairs), len(res.match_index), True)
 
     def _build_map(
         self,
@@ -328,8 +233,9 @@ class VisualOdometry:
         T_c2c1 = res.T_cam2_cam1.copy()
         T_c2c1[:3, 3] *= scale
         X = res.points_cam1 * scale @ anchor[:3, :3].T + anchor[:3, 3]
-        self.map = the_map = Map()
-        ids = the_map.add_points(X, ref.keypoints.descriptors[pairs[:, 0]], 0, n_obs=0)
+        first_id = self._keyframes[-1].id + 1 if self._keyframes else 0
+        self.map = the_map = Map(first_keyframe_id=first_id)
+        ids = the_map.add_points(X, ref.keypoints.descriptors[pairs[:, 0]], first_id, n_obs=0)
         pid1 = np.full(len(ref.keypoints), -1, np.int64)
         pid1[pairs[:, 0]] = ids
         pid2 = np.full(len(kps), -1, np.int64)
@@ -338,19 +244,11 @@ class VisualOdometry:
         kf2 = the_map.add_keyframe(
             frame.index, frame.timestamp, anchor @ invert(T_c2c1), kps, uv, pid2
         )
-        if self.config.backend.enabled:
-            local_bundle_adjustment(
-                the_map,
-                self.K,
-                self.config.backend,
-                self.config.features.scale_factor,
-                n_fixed=1,
-                helper=self._ba_helper,
-            )
+        self.mapper.adjust_first_map(the_map)
         self._keyframes += [kf1, kf2]
         self._records += [(ref.timestamp, kf1, np.eye(4)), (frame.timestamp, kf2, np.eye(4))]
         gap = max(frame.index - ref.index, 1)
-        self._velocity = _fraction(kf2.T_cam_world @ kf1.T_world_cam, 1.0 / gap)
+        self._velocity = fraction(kf2.T_cam_world @ kf1.T_world_cam, 1.0 / gap)
         self._T_cw_last = kf2.T_cam_world
         self._last_ids = pid2
         self._ref_kf, self._frames_since_kf, self._lost, self._pending = kf2, 0, 0, None
@@ -360,36 +258,20 @@ class VisualOdometry:
     def _track(self, frame: Frame, kps: Keypoints, uv: np.ndarray, timings: dict) -> _Outcome:
         the_map = self.map
         merge_ms = 0.0
-        if (
-            self._pending_ba is not None
-            and frame.timestamp - self._pending_ba[0].keyframes[-1].timestamp + 1e-6
-            >= self.config.backend.deferred_s
-        ):  # the last keyframe's window, optimized while the frames since were tracked
+        if self.mapper.due(frame.timestamp):  # the last keyframe's window, optimized meanwhile
             t0 = time.perf_counter()
-            self._T_cw_last = invert(self._finish_deferred_ba(invert(self._T_cw_last)))
-            merge_ms = _ms(t0)
+            self._T_cw_last = invert(self.mapper.write_pending(the_map, invert(self._T_cw_last)))
+            merge_ms = ms_since(t0)
         t0 = time.perf_counter()
-        local = the_map.local_point_ids(self.config.mapping.local_keyframes, also=self._last_ids)
-        # While lost, the last velocity still says where a moving camera went (a car keeps
-        # driving through a few black frames); PnP against recent keyframes is the fallback.
-        T_pred = self._T_cw_last
-        if self._velocity is not None:
-            T_pred = np.linalg.matrix_power(self._velocity, self._lost + 1) @ self._T_cw_last
-        res = self._tracker.track(the_map, local, uv, kps.descriptors, kps.octaves, T_pred)
-        if res.T_cam_world is None:  # the motion model was wrong (a stop, a frozen frame)
-            res = self._tracker.relocalize(
-                the_map, uv, kps.descriptors, kps.octaves, self.config.tracking.relocalize_keyframes
-            )
-        timings["track"] = _ms(t0)
+        res = self._track_pose(the_map, kps, uv)
+        timings["track"] = ms_since(t0)
         if res.T_cam_world is None:
             return self._on_lost(frame, kps, uv, res.n_matches, res.n_inliers)
         state = TrackState.OK if self._lost == 0 else TrackState.RELOCALIZED
+        T_cw = res.T_cam_world
         if self._lost:
             self.counts["relocalizations"] += 1
-        elif res.used_pnp:
-            self._velocity = None  # the motion model failed here: do not extrapolate it
-        T_cw = res.T_cam_world
-        if self._lost == 0:
+        else:  # a PnP fallback's motion too: the latest motion is the best prediction (ORB-SLAM)
             self._velocity = orthonormalize(T_cw @ invert(self._T_cw_last))
         self._T_cw_last, self._last_ids, self._lost = T_cw, res.point_ids, 0
         self._frames_since_kf += 1
@@ -403,93 +285,49 @@ class VisualOdometry:
         )
         T_wc = invert(T_cw)
         if is_kf:
-            kf = self._insert_keyframe(frame, kps, uv, T_wc, res.point_ids, timings)
+            kf = self.mapper.insert_keyframe(
+                the_map, frame.index, frame.timestamp, T_wc, kps, uv, res.point_ids, timings
+            )
+            self._keyframes.append(kf)
             self._records.append((frame.timestamp, kf, np.eye(4)))
+            self._T_cw_last, self._last_ids = kf.T_cam_world, kf.point_ids
+            self._ref_kf, self._frames_since_kf = kf, 0
         else:
             self._records.append((frame.timestamp, self._ref_kf, self._ref_kf.T_cam_world @ T_wc))
-        timings["map"] = _ms(t0) - timings["ba"]
+        timings["map"] = ms_since(t0) - timings["ba"]
         timings["ba"] += merge_ms
         return _Outcome(state, T_wc, res.n_matches, res.n_inliers, is_kf)
 
-    def _insert_keyframe(
-        self,
-        frame: Frame,
-        kps: Keypoints,
-        uv: np.ndarray,
-        T_wc: np.ndarray,
-        point_ids: np.ndarray,
-        timings: dict,
-    ) -> Keyframe:
-        cfg = self.config.mapping
-        the_map = self.map
-        if self._pending_ba is not None:  # the last keyframe's window, optimized meanwhile
-            t0 = time.perf_counter()
-            T_wc = self._finish_deferred_ba(T_wc)
-            # this frame was tracked before the window's outliers went: some points it matched
-            # may have died with them (and their ids would be handed out again)
-            point_ids = the_map.living(point_ids)
-            timings["ba"] += _ms(t0)
-        kf = the_map.add_keyframe(frame.index, frame.timestamp, T_wc, kps, uv, point_ids)
-        for other in triangulation_partners(the_map, cfg.triangulation_neighbours):
-            triangulate_pair(the_map, kf, other, self.K, cfg, self.config.features.scale_factor)
-        cull_recent_points(the_map, kf.id, cfg)
-        backend = self.config.backend
-        if backend.enabled and len(self._keyframes) % max(backend.every_keyframes, 1) == 0:
-            t0 = time.perf_counter()
-            if backend.deferred_s > 0:
-                self._start_deferred_ba()
-            else:
-                local_bundle_adjustment(
-                    the_map,
-                    self.K,
-                    backend,
-                    self.config.features.scale_factor,
-                    helper=self._ba_helper,
-                )
-            timings["ba"] += _ms(t0)
-            self._T_cw_last = kf.T_cam_world
-        the_map.release_old_keyframes(cfg.keep_keyframes)
-        self._keyframes.append(kf)
-        self._last_ids = kf.point_ids
-        self._ref_kf, self._frames_since_kf = kf, 0
-        return kf
-
-    def _start_deferred_ba(self) -> None:
-        """Send the current window to the helper; :meth:`_finish_deferred_ba` writes its result
-        into the map (optimizing it there, in-process, when no helper took it)."""
-        scale = self.config.features.scale_factor
-        window = build_window(self.map, self.K, self.config.backend, scale)
-        if window is None:
-            return
-        helper = self._ba_helper
-        ticket = helper.submit(window.problem, **window.options) if helper is not None else None
-        self._pending_ba = (window, ticket)
-
-    def _finish_deferred_ba(self, T_wc: np.ndarray) -> np.ndarray:
-        """Write the pending window into the map; ``T_wc``, a pose tracked against the map as
-        it was, follows its reference keyframe's correction (returned)."""
-        window, ticket = self._pending_ba
-        self._pending_ba = None
-        res = self._ba_helper.collect(ticket) if ticket is not None else None
-        if res is None:  # no helper took it, or it failed: the same optimization, here
-            res = solve_window(window)
-        before = self._ref_kf.T_world_cam.copy()  # the window's newest keyframe
-        apply_window(self.map, window, res)
-        return self._ref_kf.T_world_cam @ invert(before) @ T_wc
+    def _track_pose(self, the_map: Map, kps: Keypoints, uv: np.ndarray) -> TrackResult:
+        """The frame's pose: the motion model and a projection search against the local map,
+        else (a stop, a frozen frame, a lost camera) PnP against recent keyframes' points."""
+        cfg = self.config
+        local = the_map.local_point_ids(cfg.mapping.local_keyframes, also=self._last_ids)
+        # While lost, the last velocity still says where a moving camera went (a car keeps
+        # driving through a few black frames).
+        T_pred = self._T_cw_last
+        if self._velocity is not None:
+            T_pred = np.linalg.matrix_power(self._velocity, self._lost + 1) @ self._T_cw_last
+        points = the_map.points(local)
+        res = self._tracker.track(points, uv, kps.descriptors, kps.octaves, T_pred)
+        the_map.count_tracking(res.visible_ids, res.found_ids)
+        if res.T_cam_world is None:
+            recent = the_map.local_point_ids(cfg.tracking.relocalize_keyframes)
+            res = self._tracker.relocalize(the_map.points(recent), uv, kps.descriptors, kps.octaves)
+            the_map.count_tracking(res.visible_ids, res.found_ids)
+        return res
 
     def finish(self) -> None:
         """Write the last deferred window into the map (``backend.deferred_s``): call after the
         last frame, before reading the trajectory. Nothing to do otherwise."""
-        if self._pending_ba is not None and self.map is not None:
-            self._T_cw_last = invert(self._finish_deferred_ba(invert(self._T_cw_last)))
-
-    def _mark_lost(self) -> None:
-        self._lost += 1
+        if self.mapper.pending and self.map is not None:
+            T_wc = self.mapper.write_pending(self.map, invert(self._T_cw_last))
+            self._T_cw_last = invert(T_wc)
 
     def _on_lost(
         self, frame: Frame, kps: Keypoints, uv: np.ndarray, n_matches: int, n_inliers: int
     ) -> _Outcome:
-        self._mark_lost()
+        self._lost += 1
         if self._lost > self.config.tracking.lost_frames_before_reinit:
             self.breaks.append(
                 {"frame": frame.index, "reason": f"lost for {self._lost - 1} frames"}
@@ -532,77 +370,3 @@ class VisualOdometry:
         if self.map is None:
             return np.zeros((0, 3))
         return self.map.xyz[self.map.point_ids()].copy()
-
-
-def prepared_frames(
-    vo: VisualOdometry,
-    read: Callable[[int], Frame],
-    indices: Iterable[int],
-    threaded: bool = True,
-    ahead: int = 3,
-) -> Iterator[tuple[int, PreparedFrame | DatasetError]]:
-    """``(index, vo.prepare(read(index)))`` for each index, in order.
-
-    With ``threaded``, two worker threads run up to ``ahead`` frames in front of the caller:
-    one decodes the images and finds ORB's candidate corners (:meth:`VisualOdometry.corners`),
-    one selects, describes and filters them, while the caller tracks the current frame.
-    OpenCV's decoding and ORB detection release the GIL, so on two cores most of the front end
-    runs beside the tracking. Each worker handles its frames one at a time and in
-    order, so the results are those of the plain loop (tested). A frame that cannot be read
-    yields its :class:`DatasetError` in place of a prepared frame; any other error is raised
-    when its frame's turn comes. Close the iterator (``contextlib.closing``) to stop the
-    workers early.
-    """
-
-    def timed_read(index: int, corners: bool = False):
-        t0 = time.perf_counter()
-        try:
-            frame = read(index)
-        except DatasetError as exc:
-            return exc, _ms(t0), None
-        read_ms = _ms(t0)
-        return frame, read_ms, vo.corners(frame) if corners else None
-
-    def prepare(index: int, got: tuple[Frame | DatasetError, float, Corners | None]):
-        frame, read_ms, corners = got
-        if isinstance(frame, DatasetError):
-            return index, frame
-        return index, dataclasses.replace(vo.prepare(frame, corners), read_ms=read_ms)
-
-    todo = iter(indices)
-    if not threaded:
-        for index in todo:
-            yield prepare(index, timed_read(index))
-        return
-    readers = ThreadPoolExecutor(1, thread_name_prefix="pyvslam-read")
-    detectors = ThreadPoolExecutor(1, thread_name_prefix="pyvslam-detect")
-
-    def submit(index: int) -> Future:
-        reading = readers.submit(timed_read, index, True)
-        return detectors.submit(lambda: prepare(index, reading.result()))
-
-    try:
-        pending = deque(submit(i) for i in itertools.islice(todo, max(ahead, 1)))
-        while pending:
-            done = pending.popleft().result()
-            following = next(todo, None)
-            if following is not None:
-                pending.append(submit(following))
-            yield done
-    finally:
-        detectors.shutdown(wait=True, cancel_futures=True)
-        readers.shutdown(wait=True, cancel_futures=True)
-
-
-def _ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1000.0
-
-
-def _fraction(T: np.ndarray, f: float) -> np.ndarray:
-    """The rigid motion ``T`` scaled to fraction ``f`` (rotation angle and translation)."""
-    rvec, _ = cv2.Rodrigues(T[:3, :3])
-    R, _ = cv2.Rodrigues(rvec * f)
-    out = np.eye(4)
-    out[:3, :3] = R
-    out[:3, 3] = T[:3, 3] * f
-    return out

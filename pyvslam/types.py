@@ -102,6 +102,32 @@ class Keypoints:
 
 
 @dataclass(frozen=True)
+class MapPoints:
+    """Some points of a map, as the tracker reads them (a copy of the map's rows).
+
+    Attributes:
+        ids: (P,) int64 map point ids.
+        xyz: (P, 3) float64 world positions.
+        descriptors: (P, 32) uint8 ORB descriptors.
+    """
+
+    ids: np.ndarray
+    xyz: np.ndarray
+    descriptors: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.ids)
+        if self.xyz.shape != (n, 3) or self.descriptors.shape != (n, 32):
+            raise ValueError(
+                f"MapPoints of {n} ids has xyz {self.xyz.shape} and descriptors "
+                f"{self.descriptors.shape}, expected ({n}, 3) and ({n}, 32)"
+            )
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dataclass(frozen=True)
 class Trajectory:
     """A timed sequence of poses.
 

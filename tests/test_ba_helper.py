@@ -121,10 +121,10 @@ def test_deferred_ba_tracks_the_demo_clip_and_finish_applies_the_last_window():
 
     seq = open_sequence(None)
     open_end = _run(seq, DEFERRED, finish=False)
-    assert open_end._pending_ba is not None  # the last keyframe's window is still out
+    assert open_end.mapper.pending  # the last keyframe's window is still out
     kf_before = open_end.keyframe_trajectory().T_world_cam
     open_end.finish()
-    assert open_end._pending_ba is None
+    assert open_end.mapper.pending is False
     assert not np.array_equal(open_end.keyframe_trajectory().T_world_cam, kf_before)
     traj = open_end.trajectory()
     assert len(traj) >= 55
@@ -149,8 +149,8 @@ def test_a_deferred_window_is_written_before_the_first_frame_deferred_s_later():
         keyframes += r.is_keyframe
         since = r.timestamp - vo.map.keyframes[-1].timestamp
         if since >= wait:
-            assert vo._pending_ba is None, r.index
-        elif vo._pending_ba is not None:
+            assert vo.mapper.pending is False, r.index
+        elif vo.mapper.pending:
             pending_seen += 1
             waits.add(round(since, 3))
     assert keyframes >= 5 and pending_seen >= keyframes

@@ -80,7 +80,7 @@ def test_flags_gross_outliers(window, result):
     # some outliers (5-8 sigma) pass the gate: the graph's Huber kernel and the final chi2 test
     # must catch most of them too (a two-view point can absorb part of a 5-sigma error: 12 of
     # these 15 are caught)
-    in_graph = window.outlier & ba._gate(p, 8.0)
+    in_graph = window.outlier & ba._gate(p, 8.0)[0]
     assert in_graph.sum() >= 5
     assert (~result.obs_inlier[in_graph]).mean() >= 0.75
 
@@ -153,7 +153,7 @@ def test_gtsam_failure_returns_input(monkeypatch):
     p = w.problem
     chi2, depth = ba.reprojection(p.K, p.T_world_cam, p.points_xyz, p.obs_kf, p.obs_point,
                                   p.obs_uv, p.obs_sigma)
-    assert np.array_equal(r.obs_inlier, ba._gate(p, 8.0) & (chi2 < 5.991) & (depth > 0))
+    assert np.array_equal(r.obs_inlier, ba._gate(p, 8.0)[0] & (chi2 < 5.991) & (depth > 0))
     assert 0 < r.obs_inlier.sum() < len(r.obs_inlier)
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pyvslam.frontend.pose import orthonormalize, pnp_ransac, project, refine_pose
+from pyvslam.frontend.pose import pnp_ransac, refine_pose
+from pyvslam.geometry import orthonormalize, project_world
 
 K = np.array([[700.0, 0, 600], [0, 700.0, 185], [0, 0, 1]])
 
@@ -16,7 +17,7 @@ def _scene(n=300, outliers=60, seed=0):
     T = np.eye(4)
     T[:3, :3] = cv2.Rodrigues(np.array([0.02, -0.05, 0.01]))[0]
     T[:3, 3] = [0.2, -0.1, -1.0]
-    uv, _ = project(T, X, K)
+    uv, _ = project_world(T, X, K)
     uv += rng.normal(0, 0.5, uv.shape)
     uv[:outliers] += rng.uniform(20, 60, (outliers, 2)) * rng.choice([-1, 1], (outliers, 2))
     return X, uv, T

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from pyvslam.config import MappingConfig
-from pyvslam.frontend.pose import project
+from pyvslam.geometry import invert, project_world
 from pyvslam.mapping.keyframes import cull_recent_points, need_keyframe
-from pyvslam.mapping.map import Map, invert
+from pyvslam.mapping.map import Map
 from pyvslam.mapping.triangulation import triangulate_pair
 from pyvslam.types import Keypoints
 
@@ -65,8 +65,8 @@ def test_triangulation_recovers_points_seen_by_two_keyframes():
     T_a = np.eye(4)
     T_a[:3, 3] = [0.8, 0.0, 0.3]  # camera a moved right and forward (T_world_cam)
     m = Map()
-    uv_b, _ = project(invert(T_b), X, K)
-    uv_a, _ = project(invert(T_a), X, K)
+    uv_b, _ = project_world(invert(T_b), X, K)
+    uv_a, _ = project_world(invert(T_a), X, K)
     order = rng.permutation(200)  # a lists its keypoints in another order
     kf_b = _keyframe(m, 0, T_b, uv_b, desc)
     kf_a = _keyframe(m, 1, T_a, uv_a[order], desc[order])

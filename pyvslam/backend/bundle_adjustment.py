@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from ..geometry import CHI2_2DOF, project
+
 log = logging.getLogger(__name__)
 
 _ERROR_TOL = 1e-5  # LM stops when the error drops by less than this, relatively or absolutely
@@ -102,6 +104,10 @@ class BAResult:
         points_xyz: (P, 3) float64 optimized points; points gated out keep their input value.
         obs_inlier: (O,) bool, kept in the graph and chi2 (whitened squared error) below the
             threshold, with positive depth, after optimization.
+        obs_in_graph: (O,) bool, entered the graph (passed the gate).
+        obs_outlier: (O,) bool, to be removed from the map: gated out for its error, depth or
+            value, or in the graph and not an inlier after optimization. An observation left
+            out only because its point had a single view in the window is neither.
         point_valid: (P,) bool, entered the graph and has >= 2 inlier observations.
         initial_error: total (robust) graph error before optimization (NaN when skipped).
         final_error: total (robust) graph error after optimization (NaN when skipped).
@@ -111,6 +117,8 @@ class BAResult:
     T_world_cam: np.ndarray
     points_xyz: np.ndarray
     obs_inlier: np.ndarray
+    obs_in_graph: np.ndarray
+    obs_outlier: np.ndarray
     point_valid: np.ndarray
     initial_error: float
     final_error: float
@@ -150,11 +158,9 @@ def reprojection(
     R_cw = np.transpose(T_world_cam[:, :3, :3], (0, 2, 1))
     t_cw = -np.einsum("mij,mj->mi", R_cw, T_world_cam[:, :3, 3])
     p_cam = np.einsum("oij,oj->oi", R_cw[obs_kf], points_xyz[obs_point]) + t_cw[obs_kf]
-    depth = p_cam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * p_cam[:, 0] / depth + K[0, 1] * p_cam[:, 1] / depth + K[0, 2]
-        v = K[1, 1] * p_cam[:, 1] / depth + K[1, 2]
-        chi2 = ((u - obs_uv[:, 0]) ** 2 + (v - obs_uv[:, 1]) ** 2) / obs_sigma**2
+    uv, depth = project(K, p_cam)
+    with np.errstate(invalid="ignore"):
+        chi2 = ((uv[:, 0] - obs_uv[:, 0]) ** 2 + (uv[:, 1] - obs_uv[:, 1]) ** 2) / obs_sigma**2
     chi2 = np.where((depth > 0) & np.isfinite(chi2), chi2, np.inf)
     return chi2, depth
 
@@ -167,18 +173,20 @@ def _chi2(problem: BAProblem, T_world_cam: np.ndarray, points_xyz: np.ndarray) -
     )[0]
 
 
-def _gate(problem: BAProblem, gate_px: float) -> np.ndarray:
-    """(O,) bool: the observations allowed into the graph.
+def _gate(problem: BAProblem, gate_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """(keep, gross): (O,) bool each, the observations allowed into the graph and those that
+    are gross errors.
 
     An observation must be finite, in front of its camera and within ``gate_px * sigma`` of its
-    measurement at the initial estimate, and its point must keep at least two observing
-    keyframes after that (two observations from one keyframe do not fix a depth).
+    measurement at the initial estimate (else it is gross), and its point must keep at least
+    two observing keyframes after that (two observations from one keyframe do not fix a depth;
+    such an observation is left out of the graph, but is no error).
     """
-    keep = _chi2(problem, problem.T_world_cam, problem.points_xyz) <= gate_px**2
+    gross = ~(_chi2(problem, problem.T_world_cam, problem.points_xyz) <= gate_px**2)
     n_points, n_kf = len(problem.points_xyz), len(problem.T_world_cam)
-    pairs = np.unique(problem.obs_point[keep] * n_kf + problem.obs_kf[keep])
+    pairs = np.unique(problem.obs_point[~gross] * n_kf + problem.obs_kf[~gross])
     views = np.bincount(pairs // n_kf, minlength=n_points)
-    return keep & (views[problem.obs_point] >= 2)
+    return ~gross & (views[problem.obs_point] >= 2), gross
 
 
 def _build(
@@ -285,7 +293,7 @@ def bundle_adjust(
     *,
     huber_px: float = 2.0,
     max_iterations: int = 10,
-    chi2_threshold: float = 5.991,
+    chi2_threshold: float = CHI2_2DOF,
     gate_px: float = 8.0,
 ) -> BAResult:
     """Optimize a keyframe window's non-fixed poses and its points.
@@ -305,26 +313,35 @@ def bundle_adjust(
         system), the input estimate is returned with its inliers computed as it stands, and a
         warning is logged: a failed window is a counted event for the caller, not an exception.
     """
-    keep = _gate(problem, gate_px)
+    keep, gross = _gate(problem, gate_px)
     if not keep.any():
         log.warning("bundle adjustment skipped: no observation survived gating (%d given)",
                     len(keep))
-        return _unchanged(problem, keep, chi2_threshold)
+        return _unchanged(problem, keep, gross, chi2_threshold)
     try:
         graph, values = _build(problem, keep, huber_px)
         result, iterations, initial, final = _optimize(graph, values, max_iterations)
         T, X = _read_back(problem, keep, result)
     except RuntimeError as exc:  # gtsam reports every failure as a RuntimeError subclass
         log.warning("bundle adjustment failed, window left unchanged: %s", exc)
-        return _unchanged(problem, keep, chi2_threshold)
+        return _unchanged(problem, keep, gross, chi2_threshold)
     inlier, valid = _classify(problem, keep, T, X, chi2_threshold)
     log.debug("BA: %d/%d obs kept, %d inliers, error %.1f -> %.1f in %d iterations",
               keep.sum(), len(keep), inlier.sum(), initial, final, iterations)
-    return BAResult(T, X, inlier, valid, float(initial), float(final), int(iterations))
+    return BAResult(T, X, inlier, keep, _outliers(keep, gross, inlier), valid, float(initial),
+                    float(final), int(iterations))
 
 
-def _unchanged(problem: BAProblem, keep: np.ndarray, chi2_threshold: float) -> BAResult:
+def _outliers(keep: np.ndarray, gross: np.ndarray, inlier: np.ndarray) -> np.ndarray:
+    """(O,) the observations to remove: gross, or in the graph and not an inlier."""
+    return ~inlier
+
+
+def _unchanged(
+    problem: BAProblem, keep: np.ndarray, gross: np.ndarray, chi2_threshold: float
+) -> BAResult:
     """The input estimate as a result, with its inliers classified where it stands."""
     T, X = problem.T_world_cam.copy(), problem.points_xyz.copy()
     inlier, valid = _classify(problem, keep, T, X, chi2_threshold)
-    return BAResult(T, X, inlier, valid, float("nan"), float("nan"), 0)
+    return BAResult(T, X, inlier, keep, _outliers(keep, gross, inlier), valid, float("nan"),
+                    float("nan"), 0)

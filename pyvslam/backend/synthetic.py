@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import project as project_points
 from .bundle_adjustment import BAProblem
 
 WIDTH, HEIGHT = 640, 480
@@ -138,8 +139,7 @@ def _in_camera(T_world_cam: np.ndarray, points_xyz: np.ndarray, obs_kf: np.ndarr
 def project(K: np.ndarray, T_world_cam: np.ndarray, points_xyz: np.ndarray,
             obs_kf: np.ndarray, obs_point: np.ndarray) -> np.ndarray:
     """(O, 2) pixels of the points ``obs_point`` in the cameras ``obs_kf``."""
-    p = _in_camera(T_world_cam, points_xyz, obs_kf, obs_point)
-    return (p[:, :2] / p[:, 2:3]) @ K[:2, :2].T + K[:2, 2]
+    return project_points(K, _in_camera(T_world_cam, points_xyz, obs_kf, obs_point))[0]
 
 
 def _visible(K, T, X, kf, pt) -> np.ndarray:

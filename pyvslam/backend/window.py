@@ -1,9 +1,14 @@
-"""Which keyframes and points go into local bundle adjustment, and writing the result back.
+"""A local bundle-adjustment window: built from keyframes of the map, written back into it.
 
-The window is the last ``window_size`` keyframes that still hold observations; its oldest
-``fixed_keyframes`` are held fixed (the gauge, and for monocular the scale). Every living point
-those keyframes observe enters, with all their observations of it. The optimizer itself lives
-in :mod:`pyvslam.backend.bundle_adjustment` (the only gtsam import).
+The keyframes come chosen (the map's local mapper picks them, the ORB-SLAM way: those covisible
+with the newest keyframe are optimized, every other keyframe that observes their points is held
+fixed). Every living point the optimized keyframes observe enters, with all the observations of
+it by the window's keyframes, fixed ones included. The optimizer itself lives in
+:mod:`pyvslam.backend.bundle_adjustment` (the only gtsam import).
+
+A window is a snapshot: it records the map's ``generation`` when it was built, and
+:func:`apply_window` writes it only into the same generation, so a map that changed while its
+window was optimized is an error, not a silent corruption.
 """
 
 from __future__ import annotations
@@ -15,9 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..config import BackendConfig
-from ..frontend.features import level_sigma
-from ..frontend.pose import orthonormalize
-from ..mapping.map import Map
+from ..geometry import level_sigma, orthonormalize
 
 if TYPE_CHECKING:  # gtsam loads only when a window is optimized
     from .bundle_adjustment import BAProblem, BAResult
@@ -28,28 +31,32 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class WindowStats:
-    """What one local BA did: keyframes, points, observations and outliers removed."""
+    """What one local BA did: keyframes, points, observations, outliers removed, and the
+    observations left out of the graph (their point had one view in the window)."""
 
     n_keyframes: int
     n_points: int
     n_observations: int
     n_outliers: int
+    n_not_in_graph: int
     initial_error: float
     final_error: float
 
 
 @dataclass(frozen=True)
 class Window:
-    """One local BA, built from the map (:func:`build_window`), applied by :func:`apply_window`.
+    """One local BA, built by :func:`build_window`, written by :func:`apply_window`.
 
     Attributes:
-        keyframes: the window's keyframes, oldest first.
+        keyframes: the window's keyframes (optimized and fixed), in the order given.
+        generation: the map's ``generation`` the window was built from.
         point_ids: (P,) map ids of its points; obs_kf, obs_kp: (O,) each observation's
             keyframe (index into ``keyframes``) and keypoint.
         problem: what the optimizer gets; options: its keyword arguments.
     """
 
     keyframes: list
+    generation: int
     point_ids: np.ndarray
     obs_kf: np.ndarray
     obs_kp: np.ndarray
@@ -58,34 +65,40 @@ class Window:
 
 
 def build_window(
-    the_map: Map,
+    keyframes: list,
+    fixed: np.ndarray,
+    xyz: np.ndarray,
+    generation: int,
     K: np.ndarray,
     config: BackendConfig,
     scale_factor: float,
-    n_fixed: int | None = None,
 ) -> Window | None:
-    """The local BA of the map as it stands: the last ``window_size`` keyframes, the oldest
-    ``n_fixed`` of them fixed (default: the config's; the two-view initialization fixes one).
+    """The BA problem of ``keyframes`` as they stand.
 
-    None when the window is too small to optimize.
+    Args:
+        keyframes: keyframes holding observations (:class:`~pyvslam.mapping.map.Keyframe`).
+        fixed: (M,) bool, the keyframes held fixed (at least one).
+        xyz: the map's (N, 3) point positions, indexed by point id.
+        generation: the map's generation now.
+        K: (3, 3) intrinsics; config: the backend's settings; scale_factor: the pyramid's.
+
+    Returns:
+        The window, or None when it holds no observation or nothing to optimize.
     """
     from .bundle_adjustment import BAProblem
 
-    kfs = the_map.recent_keyframes(config.window_size)
-    if len(kfs) <= config.fixed_keyframes and len(kfs) < 2:
+    fixed = np.asarray(fixed, bool)
+    if len(keyframes) < 2 or fixed.all() or not fixed.any():
         return None
-    n_fixed = min(config.fixed_keyframes if n_fixed is None else n_fixed, len(kfs) - 1)
-    built = _observations(the_map, kfs)
+    built = _observations(keyframes)
     if built is None:
         return None
     pids, obs_kf, obs_kp, obs_point, uv, octs = built
-    fixed = np.zeros(len(kfs), bool)
-    fixed[:n_fixed] = True
     problem = BAProblem(
         K=np.asarray(K, np.float64),
-        T_world_cam=np.stack([kf.T_world_cam for kf in kfs]),
+        T_world_cam=np.stack([kf.T_world_cam for kf in keyframes]),
         fixed=fixed,
-        points_xyz=the_map.xyz[pids].astype(np.float64),
+        points_xyz=xyz[pids].astype(np.float64),
         obs_kf=obs_kf,
         obs_point=obs_point,
         obs_uv=uv,
@@ -96,7 +109,7 @@ def build_window(
         "max_iterations": config.iterations,
         "gate_px": config.gate_px,
     }
-    return Window(kfs, pids, obs_kf, obs_kp, problem, options)
+    return Window(list(keyframes), generation, pids, obs_kf, obs_kp, problem, options)
 
 
 def solve_window(window: Window, helper: BundleAdjustHelper | None = None) -> BAResult:
@@ -107,55 +120,40 @@ def solve_window(window: Window, helper: BundleAdjustHelper | None = None) -> BA
     return res if res is not None else bundle_adjust(window.problem, **window.options)
 
 
-def apply_window(the_map: Map, window: Window, res: BAResult) -> WindowStats:
-    """Write an optimized window into the map; its outlier observations are removed.
+def apply_window(the_map, window: Window, res: BAResult) -> WindowStats:
+    """Write an optimized window into ``the_map`` (:class:`~pyvslam.mapping.map.Map`).
 
-    The map must not have changed since :func:`build_window` (keyframes, points and
-    observations; tracking's visible/found counters may have).
+    Optimized poses and points are written; outlier observations are removed; observations
+    that never entered the graph (their point had a single view in the window) stay as they
+    are. Raises :class:`~pyvslam.errors.MapError` when the map changed since the window was
+    built.
     """
     fixed = window.problem.fixed
-    for i, kf in enumerate(window.keyframes):
-        if not fixed[i]:
-            kf.T_world_cam = orthonormalize(res.T_world_cam[i])
-    pids = window.point_ids
-    the_map.xyz[pids[res.point_valid]] = res.points_xyz[res.point_valid]
-    _remove_outliers(the_map, window.keyframes, window.obs_kf, window.obs_kp, ~res.obs_inlier)
+    poses = {
+        kf.id: orthonormalize(res.T_world_cam[i])
+        for i, kf in enumerate(window.keyframes)
+        if not fixed[i]
+    }
+    valid = res.point_valid
+    outlier = res.obs_outlier
+    outliers = [
+        (kf, window.obs_kp[outlier & (window.obs_kf == i)]) for i, kf in enumerate(window.keyframes)
+    ]
+    the_map.apply_adjustment(
+        window.generation, poses, window.point_ids[valid], res.points_xyz[valid], outliers
+    )
     return WindowStats(
         len(window.keyframes),
-        len(pids),
+        len(window.point_ids),
         len(window.obs_kf),
-        int((~res.obs_inlier).sum()),
+        int(outlier.sum()),
+        int((~res.obs_in_graph & ~outlier).sum()),
         res.initial_error,
         res.final_error,
     )
 
 
-def local_bundle_adjustment(
-    the_map: Map,
-    K: np.ndarray,
-    config: BackendConfig,
-    scale_factor: float,
-    n_fixed: int | None = None,
-    helper: BundleAdjustHelper | None = None,
-) -> WindowStats | None:
-    """Optimize the window in place: :func:`build_window`, solve, :func:`apply_window`.
-
-    Args:
-        n_fixed: how many of the oldest window keyframes to hold fixed (default: the config's;
-            the two-view initialization fixes one, since its second view is what is optimized).
-        helper: a helper process to optimize in (:mod:`.helper`; same result, but the GIL
-            stays free meanwhile); in this process when None or when it cannot.
-
-    Returns:
-        Statistics, or None when the window is too small to optimize.
-    """
-    window = build_window(the_map, K, config, scale_factor, n_fixed)
-    if window is None:
-        return None
-    return apply_window(the_map, window, solve_window(window, helper))
-
-
-def _observations(the_map: Map, kfs: list):
+def _observations(kfs: list):
     """Every observation of the window: (point ids (P,), obs keyframe (O,), keypoint (O,),
     point index (O,), pixels (O, 2), octaves (O,)), or None when there is none."""
     obs_kp = [np.flatnonzero(kf.point_ids >= 0) for kf in kfs]
@@ -167,12 +165,3 @@ def _observations(the_map: Map, kfs: list):
     uv = np.concatenate([kf.uv[kp] for kf, kp in zip(kfs, obs_kp)]).astype(np.float64)
     octs = np.concatenate([kf.keypoints.octaves[kp] for kf, kp in zip(kfs, obs_kp)])
     return pids, obs_kf, np.concatenate(obs_kp), obs_point.astype(np.int64), uv, octs
-
-
-def _remove_outliers(
-    the_map: Map, kfs, obs_kf: np.ndarray, obs_kp: np.ndarray, outlier: np.ndarray
-) -> None:
-    for i, kf in enumerate(kfs):
-        sel = outlier & (obs_kf == i)
-        if sel.any():
-            the_map.remove_observations(kf, obs_kp[sel])

@@ -273,11 +273,6 @@ def spread_over_grid(
     return np.sort(grid_order(points_xy, responses, shape, cell_px)[:budget])
 
 
-def level_sigma(octaves: np.ndarray, scale_factor: float) -> np.ndarray:
-    """(N,) pixel standard deviation of a keypoint's position, growing with its pyramid level."""
-    return np.power(scale_factor, octaves.astype(np.float64))
-
-
 def repeated_keypoints(kps: Keypoints, radius_px: float, max_hamming: int) -> np.ndarray:
     """(N,) bool, True for keypoints with a twin: another keypoint of the same image within
     ``radius_px`` pixels whose descriptor differs in fewer than ``max_hamming`` bits.

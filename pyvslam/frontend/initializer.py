@@ -21,12 +21,10 @@ import cv2
 import numpy as np
 
 from ..config import InitConfig
+from ..geometry import CHI2_1DOF, CHI2_2DOF, project, transform, triangulate
 from .pose import ransac_order
 
 log = logging.getLogger(__name__)
-
-CHI2_1DOF = 3.841  # 95% for a point-to-line distance
-CHI2_2DOF = 5.991  # 95% for a point-to-point distance
 
 
 @dataclass(frozen=True)
@@ -230,13 +228,6 @@ def _poses_from_essential(E: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(R1, t), (R1, -t), (R2, t), (R2, -t)]
 
 
-def triangulate(P1: np.ndarray, P2: np.ndarray, uv1: np.ndarray, uv2: np.ndarray) -> np.ndarray:
-    """(M, 3) points in the frame where P1 = K [R1|t1] and P2 = K [R2|t2] are expressed."""
-    X = cv2.triangulatePoints(P1, P2, uv1.T.astype(np.float64), uv2.T.astype(np.float64))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (X[:3] / X[3]).T
-
-
 def check_points(
     X: np.ndarray, T2: np.ndarray, uv1: np.ndarray, uv2: np.ndarray, K: np.ndarray, max_err2: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -245,16 +236,16 @@ def check_points(
     Returns:
         (good (M,) bool, cos_parallax (M,)).
     """
-    X2 = X @ T2[:3, :3].T + T2[:3, 3]
+    X2 = transform(T2, X)
     finite = np.all(np.isfinite(X), axis=1)
     c2 = -T2[:3, :3].T @ T2[:3, 3]  # centre of view 2 in view 1's frame
     r1 = X / np.linalg.norm(X, axis=1, keepdims=True).clip(1e-12)
     r2 = X - c2
     r2 /= np.linalg.norm(r2, axis=1, keepdims=True).clip(1e-12)
     cos_par = np.sum(r1 * r2, axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p1 = (X @ K.T)[:, :2] / X[:, 2:3]
-        p2 = (X2 @ K.T)[:, :2] / X2[:, 2:3]
+    p1, _ = project(K, X)
+    p2, _ = project(K, X2)
+    with np.errstate(invalid="ignore"):
         e1 = np.sum((p1 - uv1) ** 2, axis=1)
         e2 = np.sum((p2 - uv2) ** 2, axis=1)
         good = finite & (X[:, 2] > 0) & (X2[:, 2] > 0) & (e1 < max_err2) & (e2 < max_err2)

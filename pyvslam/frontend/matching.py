@@ -10,14 +10,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-POPCOUNT = np.array([(i).bit_count() for i in range(256)], dtype=np.uint8)
-
+from ..descriptors import POPCOUNT, hamming, one_to_one
 from ._kernels import best_two_of_neighbours
-
-
-def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise Hamming distance of (N, 32) uint8 descriptors -> (N,) int32 bits."""
-    return POPCOUNT[np.bitwise_xor(a, b)].sum(axis=1, dtype=np.int32)
 
 
 def match_brute_force(
@@ -60,24 +54,6 @@ def match_brute_force(
         return np.zeros((0, 2), np.int64)
     arr = np.array(rows, dtype=np.float64)
     return one_to_one(arr[:, 0].astype(np.int64), arr[:, 1].astype(np.int64), arr[:, 2])
-
-
-def one_to_one(ia: np.ndarray, ib: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Keep, for each b, only its closest a (ties: lowest a), so no keypoint is used twice.
-
-    Args:
-        ia, ib: (M,) int64 candidate pairs; dist: (M,) their distances.
-    Returns:
-        (K, 2) int64 pairs, sorted by ia.
-    """
-    if len(ia) == 0:
-        return np.zeros((0, 2), np.int64)
-    order = np.lexsort((ia, dist, ib))
-    ib_sorted = ib[order]
-    first = np.r_[True, ib_sorted[1:] != ib_sorted[:-1]]
-    keep = order[first]
-    keep = keep[np.argsort(ia[keep], kind="stable")]
-    return np.stack([ia[keep], ib[keep]], axis=1)
 
 
 def search_by_projection(

@@ -12,38 +12,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..geometry import CHI2_2DOF, orthonormalize, project_world, so3_exp
 from ._kernels import pose_normal_equations
-
-CHI2_2DOF = 5.991
-
-
-def project(
-    T_cam_world: np.ndarray, xyz: np.ndarray, K: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """World points (P, 3) -> (pixels (P, 2), depth (P,)) in a pinhole camera (no distortion)."""
-    pc = xyz @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-    z = pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = np.stack([K[0, 0] * pc[:, 0] / z + K[0, 2], K[1, 1] * pc[:, 1] / z + K[1, 2]], axis=1)
-    return uv, z
-
-
-def orthonormalize(T: np.ndarray) -> np.ndarray:
-    """The nearest rigid transform to (4, 4) ``T`` (rotation projected onto SO(3) by SVD).
-
-    Poses are chained frame after frame (velocity times last pose); without this, round-off
-    in a rotation compounds until the "rotation" visibly shrinks the scene.
-    """
-    U, _, Vt = np.linalg.svd(T[:3, :3])
-    out = T.copy()
-    out[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
-
-
-def _so3_exp(w: np.ndarray) -> np.ndarray:
-    R, _ = cv2.Rodrigues(w.reshape(3, 1))
-    return R
 
 
 def _gauss_newton(
@@ -72,7 +42,7 @@ def _gauss_newton(
         except np.linalg.LinAlgError:
             break
         dT = np.eye(4)
-        dT[:3, :3] = _so3_exp(xi[:3])
+        dT[:3, :3] = so3_exp(xi[:3])
         dT[:3, 3] = xi[3:]
         T = dT @ T
         if np.linalg.norm(xi) < 1e-7:
@@ -107,7 +77,7 @@ def refine_pose(
         T = _gauss_newton(
             T, X[inlier], uv[inlier], inv_s2[inlier], K, huber=k < rounds - 1, iterations=iterations
         )
-        p, z = project(T, X, K)
+        p, z = project_world(T, X, K)
         chi2 = np.sum((p - uv) ** 2, axis=1) * inv_s2
         inlier = (z > 0) & (chi2 < CHI2_2DOF)
         inlier &= np.isfinite(chi2)
@@ -140,7 +110,7 @@ def pnp_ransac(
     if not ok or idx is None:
         return None, inlier
     T = np.eye(4)
-    T[:3, :3] = _so3_exp(rvec.ravel())
+    T[:3, :3] = so3_exp(rvec.ravel())
     T[:3, 3] = tvec.ravel()
     inlier[order[idx.ravel()]] = True
     return T, inlier

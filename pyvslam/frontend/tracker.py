@@ -1,24 +1,30 @@
 """Pose of one frame against the local map: prediction, projection search, refinement, PnP.
 
-The tracker reads the map but never changes it (apart from the visible/found counters that
-point culling needs); it knows nothing of keyframe selection or the backend.
+The tracker sees only the map points it is handed (:class:`~pyvslam.types.MapPoints`) and
+never writes into the map: which points were in view and which were found, the counters that
+point culling needs, come back in the :class:`TrackResult` for the map to record. It knows
+nothing of keyframe selection or the backend.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..config import TrackingConfig
-from ..mapping.map import Map
-from .features import level_sigma
+from ..geometry import level_sigma, project_world
+from ..types import MapPoints
 from .matching import match_brute_force, search_by_projection
-from .pose import pnp_ransac, project, refine_pose
+from .pose import pnp_ransac, refine_pose
 
 log = logging.getLogger(__name__)
+
+
+def _no_ids() -> np.ndarray:
+    return np.zeros(0, np.int64)
 
 
 @dataclass(frozen=True)
@@ -30,6 +36,8 @@ class TrackResult:
         point_ids: (N,) int64 map point matched (as an inlier) to each keypoint, -1 for none.
         n_matches: matches before refinement; n_inliers: after.
         used_pnp: whether the PnP RANSAC fallback was needed.
+        visible_ids, found_ids: map points in view at the final pose, and those of them
+            matched as inliers (empty unless the search got that far): the map's counters.
     """
 
     T_cam_world: np.ndarray | None
@@ -37,6 +45,8 @@ class TrackResult:
     n_matches: int
     n_inliers: int
     used_pnp: bool = False
+    visible_ids: np.ndarray = field(default_factory=_no_ids)
+    found_ids: np.ndarray = field(default_factory=_no_ids)
 
 
 class Tracker:
@@ -65,8 +75,7 @@ class Tracker:
 
     def track(
         self,
-        the_map: Map,
-        local_ids: np.ndarray,
+        points: MapPoints,
         uv: np.ndarray,
         desc: np.ndarray,
         octaves: np.ndarray,
@@ -75,19 +84,18 @@ class Tracker:
         """Pose of a frame whose keypoints are ``uv`` (N, 2) undistorted, ``desc`` (N, 32).
 
         Args:
-            the_map: the current map.
-            local_ids: (P,) ids of the local map points to search for.
+            points: the local map points to search for.
             uv, desc, octaves: the frame's keypoints.
             T_pred: (4, 4) predicted T_cam_world (motion model), or None to use PnP only.
         """
         cfg = self.config
         n = len(uv)
         none = TrackResult(None, np.full(n, -1, np.int64), 0, 0)
-        if n < cfg.min_inliers or len(local_ids) < cfg.min_inliers:
+        if n < cfg.min_inliers or len(points) < cfg.min_inliers:
             return none
         sigma = level_sigma(octaves, self.scale_factor)
         tree = cKDTree(uv)
-        xyz, pdesc = the_map.xyz[local_ids], the_map.desc[local_ids]
+        local_ids, xyz, pdesc = points.ids, points.xyz, points.descriptors
         T, pairs, used_pnp = self._first_matches(T_pred, xyz, pdesc, uv, desc, tree)
         n_matches = len(pairs)
         if T is None:
@@ -101,12 +109,13 @@ class Tracker:
             return TrackResult(None, none.point_ids, n_matches, len(pairs), used_pnp)
         T, inl = self._refine(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]])
         n_inl = int(inl.sum())
-        self._count_visible(the_map, local_ids, T, pairs[inl, 0])
+        _, in_view = self._in_view(T, xyz)
+        seen = (local_ids[in_view], local_ids[pairs[inl, 0]])
         if n_inl < cfg.min_inliers:
-            return TrackResult(None, none.point_ids, n_matches, n_inl, used_pnp)
+            return TrackResult(None, none.point_ids, n_matches, n_inl, used_pnp, *seen)
         point_ids = np.full(n, -1, np.int64)
         point_ids[pairs[inl, 1]] = local_ids[pairs[inl, 0]]
-        return TrackResult(T, point_ids, n_matches, n_inl, used_pnp)
+        return TrackResult(T, point_ids, n_matches, n_inl, used_pnp, *seen)
 
     def _first_matches(self, T_pred, xyz, pdesc, uv, desc, tree):
         """(T, pairs, used_pnp): search around the prediction (widening once), else PnP."""
@@ -127,7 +136,7 @@ class Tracker:
         return refine_pose(T, X, uv, sigma, self.K, cfg.refine_rounds, cfg.refine_iterations)
 
     def _in_view(self, T: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        proj, z = project(T, xyz, self.K)
+        proj, z = project_world(T, xyz, self.K)
         w, h = self.size
         ok = (z > 0) & (proj[:, 0] >= 0) & (proj[:, 0] < w) & (proj[:, 1] >= 0) & (proj[:, 1] < h)
         return proj, ok
@@ -159,14 +168,8 @@ class Tracker:
             return None, pairs
         return T, pairs[inl]
 
-    def _count_visible(self, the_map: Map, local_ids, T, found_idx) -> None:
-        _, ok = self._in_view(T, the_map.xyz[local_ids])
-        the_map.visible[local_ids[ok]] += 1
-        the_map.found[local_ids[found_idx]] += 1
-
     def relocalize(
-        self, the_map: Map, uv: np.ndarray, desc: np.ndarray, octaves: np.ndarray, n_keyframes: int
+        self, points: MapPoints, uv: np.ndarray, desc: np.ndarray, octaves: np.ndarray
     ) -> TrackResult:
-        """Pose from scratch against the points of the last ``n_keyframes`` keyframes."""
-        local_ids = the_map.local_point_ids(n_keyframes)
-        return self.track(the_map, local_ids, uv, desc, octaves, None)
+        """Pose from scratch (PnP RANSAC on descriptor matches) against ``points``."""
+        return self.track(points, uv, desc, octaves, None)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..frontend.matching import POPCOUNT
+from ..descriptors import POPCOUNT
 
 
 @njit(cache=True, nogil=True)

@@ -1,10 +1,16 @@
-"""The map: keyframes and 3-D points. It owns id allocation and every mutation.
+"""The map: keyframes and 3-D points. It owns id allocation and every write.
 
 Map points live in flat numpy arrays indexed by point id (position, descriptor, counters), so
 the tracker can project all local points at once. A keyframe holds, per keypoint, the id of the
 point it observes (-1 for none); that array is the only record of observations, so removing a
 point means clearing it from the keyframes that still hold full data. Old keyframes keep only
 their pose (``Keyframe.release``), which bounds memory on long runs.
+
+Everything that changes the map goes through a method of :class:`Map`: new keyframes and
+points, triangulated points, poses and points from bundle adjustment, removed observations,
+and the tracking counters. Each structural change (anything but the counters) advances
+``Map.generation``, so a computation over a snapshot of the map (a bundle-adjustment window)
+can tell whether the map moved under it.
 """
 
 from __future__ import annotations
@@ -13,7 +19,9 @@ import logging
 
 import numpy as np
 
-from ..types import Keypoints
+from ..errors import MapError
+from ..geometry import invert
+from ..types import Keypoints, MapPoints
 
 log = logging.getLogger(__name__)
 
@@ -62,9 +70,15 @@ class Keyframe:
 
 
 class Map:
-    """Keyframes and points of one map (a reinitialization starts a new one)."""
+    """Keyframes and points of one map (a reinitialization starts a new one).
 
-    def __init__(self, capacity: int = 4096) -> None:
+    Args:
+        capacity: initial length of the point arrays (they grow as needed).
+        first_keyframe_id: the id of this map's first keyframe; a later map starts where the
+            one before it ended, so a keyframe id names one keyframe in the whole run.
+    """
+
+    def __init__(self, capacity: int = 4096, first_keyframe_id: int = 0) -> None:
         self.keyframes: list[Keyframe] = []
         self.xyz = np.zeros((capacity, 3))
         self.desc = np.zeros((capacity, 32), np.uint8)
@@ -73,16 +87,28 @@ class Map:
         self.visible = np.zeros(capacity, np.int32)
         self.found = np.zeros(capacity, np.int32)
         self.first_kf = np.zeros(capacity, np.int64)
+        self.generation = 0  # advanced by every write except the tracking counters
         self._size = 0  # ids below this have been used at least once
+        self._next_kf_id = first_keyframe_id
 
     # ---- points -------------------------------------------------------------------------
     @property
     def n_points(self) -> int:
         return int(self.alive[: self._size].sum())
 
+    @property
+    def next_keyframe_id(self) -> int:
+        """The id the next keyframe will get (never one used before)."""
+        return self._next_kf_id
+
     def point_ids(self) -> np.ndarray:
         """(P,) int64 ids of the living points, ascending."""
         return np.flatnonzero(self.alive[: self._size])
+
+    def points(self, ids: np.ndarray) -> MapPoints:
+        """A copy of the points ``ids`` for the tracker."""
+        ids = np.asarray(ids, np.int64)
+        return MapPoints(ids, self.xyz[ids], self.desc[ids])
 
     def add_points(self, xyz: np.ndarray, desc: np.ndarray, kf_id: int, n_obs: int) -> np.ndarray:
         """Add points; returns their (P,) int64 ids (free slots first, lowest first)."""
@@ -100,6 +126,22 @@ class Map:
         self.visible[ids] = 1
         self.found[ids] = 1
         self.first_kf[ids] = kf_id
+        self.generation += 1
+        return ids
+
+    def add_triangulated(
+        self,
+        kf_a: Keyframe,
+        kp_a: np.ndarray,
+        kf_b: Keyframe,
+        kp_b: np.ndarray,
+        xyz: np.ndarray,
+    ) -> np.ndarray:
+        """New points seen at keypoints ``kp_a`` of ``kf_a`` (whose descriptors they take) and
+        ``kp_b`` of ``kf_b``; returns their (P,) ids."""
+        ids = self.add_points(xyz, kf_a.keypoints.descriptors[kp_a], kf_a.id, n_obs=2)
+        kf_a.point_ids[kp_a] = ids
+        kf_b.point_ids[kp_b] = ids
         return ids
 
     def _grow(self, capacity: int) -> None:
@@ -109,12 +151,18 @@ class Map:
             new[: len(old)] = old
             setattr(self, name, new)
 
+    def count_tracking(self, visible_ids: np.ndarray, found_ids: np.ndarray) -> None:
+        """One tracked frame's counters: points it should have seen, and those it found."""
+        self.visible[visible_ids] += 1
+        self.found[found_ids] += 1
+
     def remove_points(self, ids: np.ndarray) -> None:
         """Kill points and clear them from every keyframe that still holds observations."""
         ids = np.asarray(ids, np.int64)
         if len(ids) == 0:
             return
         self.alive[ids] = False
+        self.generation += 1
         for kf in self.keyframes:
             if kf.has_data:
                 kf.point_ids[:] = self.living(kf.point_ids)  # in place: others hold the array
@@ -133,7 +181,48 @@ class Map:
         pids = pids[pids >= 0]
         kf.point_ids[kp_index] = -1
         np.subtract.at(self.n_obs, pids, 1)
+        self.generation += 1
         self.remove_points(pids[self.n_obs[pids] <= 0])
+
+    # ---- bundle adjustment results ------------------------------------------------------
+    def apply_adjustment(
+        self,
+        generation: int,
+        poses: dict[int, np.ndarray],
+        point_ids: np.ndarray,
+        xyz: np.ndarray,
+        outliers: list[tuple[Keyframe, np.ndarray]],
+    ) -> None:
+        """Write an optimization of a snapshot of this map.
+
+        Args:
+            generation: ``Map.generation`` when the snapshot was taken; the map must not have
+                changed since (else the ids and keypoint indices below may name other things).
+            poses: keyframe id -> new (4, 4) T_world_cam.
+            point_ids, xyz: (P,) ids and (P, 3) new positions.
+            outliers: (keyframe, keypoint indices) whose observations are removed.
+
+        Raises:
+            MapError: the map changed after the snapshot.
+        """
+        if generation != self.generation:
+            raise MapError(
+                f"an optimization of map generation {generation} reached the map at generation "
+                f"{self.generation}: the map changed while it was optimized"
+            )
+        by_id = {kf.id: kf for kf in self.keyframes}
+        for kf_id, T in poses.items():
+            by_id[kf_id].T_world_cam = T
+        self.xyz[point_ids] = xyz
+        self.generation += 1
+        for kf, kp_index in outliers:
+            if len(kp_index):
+                self.remove_observations(kf, kp_index)
+
+    def set_keyframe_pose(self, kf: Keyframe, T_world_cam: np.ndarray) -> None:
+        """Move one keyframe (its points stay where they are)."""
+        kf.T_world_cam = np.array(T_world_cam, dtype=np.float64)
+        self.generation += 1
 
     # ---- keyframes ----------------------------------------------------------------------
     def add_keyframe(
@@ -146,11 +235,13 @@ class Map:
         point_ids: np.ndarray,
     ) -> Keyframe:
         """Append a keyframe; its observed points get one more observation each."""
-        kf_id = self.keyframes[-1].id + 1 if self.keyframes else 0
+        kf_id = self._next_kf_id
+        self._next_kf_id += 1
         kf = Keyframe(kf_id, frame_index, timestamp, T_world_cam, keypoints, uv, point_ids.copy())
         seen = point_ids[point_ids >= 0]
         np.add.at(self.n_obs, seen, 1)
         self.keyframes.append(kf)
+        self.generation += 1
         return kf
 
     def recent_keyframes(self, n: int) -> list[Keyframe]:
@@ -176,12 +267,3 @@ class Map:
                 continue
             self.remove_observations(kf, np.flatnonzero(kf.point_ids >= 0))
             kf.release()
-
-
-def invert(T: np.ndarray) -> np.ndarray:
-    """Inverse of a (4, 4) rigid transform."""
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out

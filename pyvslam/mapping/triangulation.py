@@ -13,25 +13,20 @@ import logging
 import numpy as np
 
 from ..config import MappingConfig
-from ..frontend.features import level_sigma
-from ..frontend.initializer import triangulate
-from ..frontend.matching import one_to_one
+from ..descriptors import one_to_one
+from ..geometry import (
+    CHI2_1DOF,
+    CHI2_2DOF,
+    fundamental_between,
+    level_sigma,
+    project,
+    transform,
+    triangulate,
+)
 from ._epipolar import epipolar_candidates
 from .map import Keyframe, Map
 
 log = logging.getLogger(__name__)
-
-CHI2_1DOF = 3.841
-CHI2_2DOF = 5.991
-
-
-def fundamental_between(T_cw_a: np.ndarray, T_cw_b: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(3, 3) F with x_a^T F x_b = 0 for pixels of the same point in views a and b."""
-    T_ab = T_cw_a @ np.linalg.inv(T_cw_b)
-    R, t = T_ab[:3, :3], T_ab[:3, 3]
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    K_inv = np.linalg.inv(K)
-    return K_inv.T @ tx @ R @ K_inv
 
 
 def triangulate_pair(
@@ -63,9 +58,7 @@ def triangulate_pair(
     if not good.any():
         return 0
     ka, kb = free_a[ia[good]], free_b[ib[good]]
-    ids = the_map.add_points(X[good], kf_a.keypoints.descriptors[ka], kf_a.id, n_obs=2)
-    kf_a.point_ids[ka] = ids
-    kf_b.point_ids[kb] = ids
+    the_map.add_triangulated(kf_a, ka, kf_b, kb, X[good])
     return int(good.sum())
 
 
@@ -90,10 +83,8 @@ def _check(X, T_a, T_b, uv_a, uv_b, sig_a, sig_b, K, config: MappingConfig) -> n
     ok = finite.copy()
     rays = []
     for T, uv, sig in ((T_a, uv_a, sig_a), (T_b, uv_b, sig_b)):
-        pc = X @ T[:3, :3].T + T[:3, 3]
-        z = pc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p = np.stack([K[0, 0] * pc[:, 0] / z + K[0, 2], K[1, 1] * pc[:, 1] / z + K[1, 2]], 1)
+        p, z = project(K, transform(T, X))
+        with np.errstate(invalid="ignore"):
             err = np.sum((p - uv) ** 2, axis=1) / sig**2
         ok &= (z > 0) & (err < CHI2_2DOF)
         centre = -T[:3, :3].T @ T[:3, 3]
