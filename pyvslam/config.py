@@ -95,10 +95,11 @@ class MappingConfig:
 
 @dataclasses.dataclass(frozen=True)
 class BackendConfig:
-    """Local bundle adjustment over a sliding window of keyframes."""
+    """Local bundle adjustment over the newest keyframe and its covisible neighbours."""
 
-    window_size: int = 8
-    fixed_keyframes: int = 2
+    window_size: int = 8  # at most this many keyframes optimized: the newest and its covisible
+    min_covisible: int = 15  # shared points that make a keyframe covisible (ORB-SLAM's 15)
+    fixed_keyframes: int = 2  # held fixed at least (the gauge and the monocular scale)
     huber_px: float = 2.0
     iterations: int = 5  # LM converges in fewer on KITTI 07 (same ATE at 5 and 10)
     pixel_sigma: float = 1.0

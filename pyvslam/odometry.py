@@ -27,11 +27,10 @@ import numpy as np
 
 from .camera import Camera
 from .config import VOConfig
-from .frontend.initializer import TwoViewResult, initialize_two_view
-from .frontend.matching import match_brute_force
 from .frontend.pipeline import Corners, FrontEnd, PreparedFrame, ms_since, prepared_frames
 from .frontend.tracker import Tracker, TrackResult
-from .geometry import fraction, invert, orthonormalize
+from .geometry import invert, orthonormalize
+from .initialization import MapInitializer, NewMap, velocity_of
 from .mapping.keyframes import need_keyframe, reference_tracked
 from .mapping.local_mapper import LocalMapper
 from .mapping.map import Keyframe, Map
@@ -61,16 +60,6 @@ class FrameResult:
     is_keyframe: bool
     timings_ms: dict[str, float]  # keys: detect, filter, track, map, ba
     filter_stats: dict | None
-
-
-@dataclass
-class _Pending:
-    """The first view of a two-view initialization."""
-
-    index: int
-    timestamp: float
-    keypoints: Keypoints
-    uv: np.ndarray
 
 
 @dataclass
@@ -116,11 +105,11 @@ class VisualOdometry:
         if self.config.backend.helper_process and self.config.features.frontend_thread:
             from .backend.helper import shared_helper as helper  # started on the first window
         self.mapper = LocalMapper(self.K, self.config, helper)
+        self._starter = MapInitializer(self.K, self.config, seed)
         self.map: Map | None = None
         self.breaks: list[dict] = []
         self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
         self.counts.update(relocalizations=0, reinitializations=0)
-        self._pending: _Pending | None = None
         self._keyframes: list[Keyframe] = []  # every keyframe of every map, in order
         self._records: list[tuple[float, Keyframe, np.ndarray]] = []  # (t, ref kf, T_kf_cam)
         self._T_cw_last: np.ndarray | None = None
@@ -129,7 +118,6 @@ class VisualOdometry:
         self._ref_kf: Keyframe | None = None
         self._frames_since_kf = 0
         self._lost = 0
-        self._anchor: np.ndarray | None = None  # where a new map starts after a loss
 
     @property
     def keypoint_filter(self):
@@ -183,76 +171,21 @@ class VisualOdometry:
 
     # ---- initialization -----------------------------------------------------------------
     def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
-        cfg = self.config.init
-        state = TrackState.NOT_INITIALIZED if not self._keyframes else TrackState.LOST
-        ref = self._pending
-        if ref is None or frame.index - ref.index > cfg.max_frames_apart:
-            self._pending = _Pending(frame.index, frame.timestamp, kps, uv)
-            return _Outcome(state)
-        pairs = match_brute_force(
-            ref.keypoints.descriptors,
-            kps.descriptors,
-            ratio=cfg.match_ratio,
-            max_hamming=self.config.tracking.max_hamming,
-        )
-        if len(pairs) < cfg.min_matches:
-            self._pending = _Pending(frame.index, frame.timestamp, kps, uv)
-            return _Outcome(state, n_matches=len(pairs))
-        res = initialize_two_view(ref.uv[pairs[:, 0]], uv[pairs[:, 1]], self.K, cfg, self.seed)
-        if not isinstance(res, TwoViewResult):
-            log.debug(
-                "frame %d: initialization with frame %d rejected: %s",
-                frame.index,
-                ref.index,
-                res.reason,
-            )
-            return _Outcome(state, n_matches=len(pairs))
-        T_wc = self._build_map(ref, frame, kps, uv, pairs[res.match_index], res)
-        log.info(
-            "initialized (%s) on frames %d and %d with %d points",
-            res.model,
-            ref.index,
-            frame.index,
-            self.map.n_points,
-        )
-        state = TrackState.OK if not self.breaks else TrackState.REINITIALIZED
-        return _Outcome(state, T_wc, len(pairs), len(res.match_index), True)
-
-    def _build_map(
-        self,
-        ref: _Pending,
-        frame: Frame,
-        kps: Keypoints,
-        uv: np.ndarray,
-        pairs: np.ndarray,
-        res: TwoViewResult,
-    ) -> np.ndarray:
-        """Start a map from an accepted two-view result; returns the second view's T_world_cam."""
-        scale = 1.0 / np.median(res.points_cam1[:, 2])  # median depth 1 in a fresh map
-        anchor = self._anchor if self._anchor is not None else np.eye(4)
-        T_c2c1 = res.T_cam2_cam1.copy()
-        T_c2c1[:3, 3] *= scale
-        X = res.points_cam1 * scale @ anchor[:3, :3].T + anchor[:3, 3]
         first_id = self._keyframes[-1].id + 1 if self._keyframes else 0
-        self.map = the_map = Map(first_keyframe_id=first_id)
-        ids = the_map.add_points(X, ref.keypoints.descriptors[pairs[:, 0]], first_id, n_obs=0)
-        pid1 = np.full(len(ref.keypoints), -1, np.int64)
-        pid1[pairs[:, 0]] = ids
-        pid2 = np.full(len(kps), -1, np.int64)
-        pid2[pairs[:, 1]] = ids
-        kf1 = the_map.add_keyframe(ref.index, ref.timestamp, anchor, ref.keypoints, ref.uv, pid1)
-        kf2 = the_map.add_keyframe(
-            frame.index, frame.timestamp, anchor @ invert(T_c2c1), kps, uv, pid2
-        )
-        self.mapper.adjust_first_map(the_map)
+        new = self._starter.add(frame, kps, uv, first_id)
+        if not isinstance(new, NewMap):
+            state = TrackState.NOT_INITIALIZED if not self._keyframes else TrackState.LOST
+            return _Outcome(state, n_matches=new)
+        kf1, kf2 = new.first, new.second
+        self.map, self._last_ids = new.map, kf2.point_ids.copy()  # as matched, before BA
+        self.mapper.adjust_first_map(new.map)
         self._keyframes += [kf1, kf2]
-        self._records += [(ref.timestamp, kf1, np.eye(4)), (frame.timestamp, kf2, np.eye(4))]
-        gap = max(frame.index - ref.index, 1)
-        self._velocity = fraction(kf2.T_cam_world @ kf1.T_world_cam, 1.0 / gap)
+        self._records += [(kf1.timestamp, kf1, np.eye(4)), (kf2.timestamp, kf2, np.eye(4))]
+        self._velocity = velocity_of(new)
         self._T_cw_last = kf2.T_cam_world
-        self._last_ids = pid2
-        self._ref_kf, self._frames_since_kf, self._lost, self._pending = kf2, 0, 0, None
-        return kf2.T_world_cam.copy()
+        self._ref_kf, self._frames_since_kf, self._lost = kf2, 0, 0
+        state = TrackState.OK if not self.breaks else TrackState.REINITIALIZED
+        return _Outcome(state, kf2.T_world_cam.copy(), new.n_matches, new.n_inliers, True)
 
     # ---- tracking -----------------------------------------------------------------------
     def _track(self, frame: Frame, kps: Keypoints, uv: np.ndarray, timings: dict) -> _Outcome:
@@ -337,8 +270,9 @@ class VisualOdometry:
                 "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
             )
             self.finish()  # the old map's last window, before the map is let go
-            self._anchor = invert(self._T_cw_last)
-            self.map, self._pending, self._lost = None, None, 0
+            self._starter.anchor = invert(self._T_cw_last)
+            self._starter.reset()
+            self.map, self._lost = None, 0
             self._initialize(frame, kps, uv)
         return _Outcome(TrackState.LOST, None, n_matches, n_inliers)
 

@@ -31,7 +31,7 @@ def _keyframe(the_map, index, T_wc, uv, desc, point_ids=None):
     return the_map.add_keyframe(index, float(index), T_wc, _kps(uv, desc), uv, pids)
 
 
-def test_ids_are_reused_lowest_first_and_removal_clears_observations():
+def test_ids_are_never_reused_and_removal_clears_observations():
     m = Map(capacity=4)
     ids = m.add_points(np.zeros((3, 3)), np.zeros((3, 32), np.uint8), 0, n_obs=1)
     assert ids.tolist() == [0, 1, 2]
@@ -39,8 +39,33 @@ def test_ids_are_reused_lowest_first_and_removal_clears_observations():
     m.remove_points(np.array([1]))
     assert kf.point_ids.tolist() == [0, -1, 2]
     more = m.add_points(np.ones((3, 3)), np.zeros((3, 32), np.uint8), 0, n_obs=1)
-    assert more.tolist() == [1, 3, 4]  # the free slot first, then growth past the capacity
+    assert more.tolist() == [3, 4, 5]  # a dead point's id is not handed out again
     assert m.n_points == 5
+    held = np.array([1, 3])  # e.g. a frame tracked before point 1 died
+    assert m.living(held).tolist() == [-1, 3]
+
+
+def test_keyframe_ids_continue_from_the_map_before():
+    first = Map()
+    for i in range(3):
+        _keyframe(first, i, np.eye(4), np.zeros((1, 2)), np.zeros((1, 32), np.uint8))
+    second = Map(first_keyframe_id=first.next_keyframe_id)
+    kf = _keyframe(second, 9, np.eye(4), np.zeros((1, 2)), np.zeros((1, 32), np.uint8))
+    assert [k.id for k in first.keyframes] == [0, 1, 2] and kf.id == 3
+
+
+def test_every_write_but_the_counters_advances_the_generation():
+    m = Map()
+    desc = np.zeros((2, 32), np.uint8)
+    g = m.generation
+    ids = m.add_points(np.zeros((2, 3)), desc, 0, n_obs=0)
+    assert m.generation > g
+    kf = _keyframe(m, 0, np.eye(4), np.zeros((2, 2)), desc, ids.copy())
+    g = m.generation
+    m.count_tracking(ids, ids[:1])
+    assert m.generation == g and m.visible[ids].tolist() == [2, 2] and m.found[ids].tolist() == [2, 1]
+    m.set_keyframe_pose(kf, np.eye(4))
+    assert m.generation > g
 
 
 def test_released_keyframes_keep_their_pose_and_orphans_die():

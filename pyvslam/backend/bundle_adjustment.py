@@ -334,7 +334,7 @@ def bundle_adjust(
 
 def _outliers(keep: np.ndarray, gross: np.ndarray, inlier: np.ndarray) -> np.ndarray:
     """(O,) the observations to remove: gross, or in the graph and not an inlier."""
-    return ~inlier
+    return gross | (keep & ~inlier)
 
 
 def _unchanged(

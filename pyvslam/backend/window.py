@@ -72,6 +72,7 @@ def build_window(
     K: np.ndarray,
     config: BackendConfig,
     scale_factor: float,
+    points: np.ndarray | None = None,
 ) -> Window | None:
     """The BA problem of ``keyframes`` as they stand.
 
@@ -81,6 +82,8 @@ def build_window(
         xyz: the map's (N, 3) point positions, indexed by point id.
         generation: the map's generation now.
         K: (3, 3) intrinsics; config: the backend's settings; scale_factor: the pyramid's.
+        points: (N,) bool over point ids, the points to optimize (default: every point the
+            keyframes observe); observations of other points are left out.
 
     Returns:
         The window, or None when it holds no observation or nothing to optimize.
@@ -90,7 +93,7 @@ def build_window(
     fixed = np.asarray(fixed, bool)
     if len(keyframes) < 2 or fixed.all() or not fixed.any():
         return None
-    built = _observations(keyframes)
+    built = _observations(keyframes, points)
     if built is None:
         return None
     pids, obs_kf, obs_kp, obs_point, uv, octs = built
@@ -153,10 +156,13 @@ def apply_window(the_map, window: Window, res: BAResult) -> WindowStats:
     )
 
 
-def _observations(kfs: list):
+def _observations(kfs: list, points: np.ndarray | None):
     """Every observation of the window: (point ids (P,), obs keyframe (O,), keypoint (O,),
     point index (O,), pixels (O, 2), octaves (O,)), or None when there is none."""
-    obs_kp = [np.flatnonzero(kf.point_ids >= 0) for kf in kfs]
+    if points is None:
+        obs_kp = [np.flatnonzero(kf.point_ids >= 0) for kf in kfs]
+    else:
+        obs_kp = [np.flatnonzero(_observes(kf.point_ids, points)) for kf in kfs]
     if sum(len(kp) for kp in obs_kp) == 0:
         return None
     obs_kf = np.concatenate([np.full(len(kp), i, np.int64) for i, kp in enumerate(obs_kp)])
@@ -165,3 +171,10 @@ def _observations(kfs: list):
     uv = np.concatenate([kf.uv[kp] for kf, kp in zip(kfs, obs_kp)]).astype(np.float64)
     octs = np.concatenate([kf.keypoints.octaves[kp] for kf, kp in zip(kfs, obs_kp)])
     return pids, obs_kf, np.concatenate(obs_kp), obs_point.astype(np.int64), uv, octs
+
+
+def _observes(point_ids: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: the keypoint observes one of ``points`` ((P_all,) bool over ids)."""
+    out = point_ids >= 0
+    out[out] = points[point_ids[out]]
+    return out

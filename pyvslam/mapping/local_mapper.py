@@ -145,14 +145,37 @@ class LocalMapper:
         log.debug("local BA: %s", stats)
 
     def _window(self, the_map: Map, n_fixed: int | None = None) -> Window | None:
-        """The local window of the map's newest keyframe: the last ``window_size`` keyframes
-        holding data, the oldest ``n_fixed`` of them (default ``fixed_keyframes``) fixed."""
+        """The local window of the map's newest keyframe, the ORB-SLAM way.
+
+        Optimized: the newest keyframe and its covisible keyframes (at least
+        ``backend.min_covisible`` shared points; the ``window_size - 1`` strongest). Its points:
+        every living point they observe. Held fixed: every other keyframe that observes those
+        points, so no observation is left out for lack of a second view; when fewer than
+        ``n_fixed`` (default ``fixed_keyframes``) are fixed that way (a young map), the oldest
+        optimized keyframes are fixed too, for the gauge and the monocular scale.
+        """
         backend = self.config.backend
-        kfs = the_map.recent_keyframes(backend.window_size)
-        if len(kfs) < 2:
-            return None
-        n_fixed = min(backend.fixed_keyframes if n_fixed is None else n_fixed, len(kfs) - 1)
-        fixed = np.arange(len(kfs)) < n_fixed
+        data = {kf.id: kf for kf in the_map.keyframes if kf.has_data}
+        newest = the_map.keyframes[-1]
+        graph = the_map.covisibility()
+        near = [k for k in graph.neighbours(newest.id, backend.min_covisible) if k in data]
+        local = {newest.id, *near[: backend.window_size - 1]}
+        in_window = np.zeros(len(the_map.alive), bool)
+        for k in local:
+            ids = data[k].point_ids
+            in_window[ids[ids >= 0]] = True
+        in_window &= the_map.alive
+        observers = {
+            k
+            for k, kf in data.items()
+            if k not in local and in_window[kf.point_ids[kf.point_ids >= 0]].any()
+        }
+        kfs = [data[k] for k in sorted(local | observers)]
+        fixed = np.array([kf.id in observers for kf in kfs])
+        wanted = backend.fixed_keyframes if n_fixed is None else n_fixed
+        for i in np.flatnonzero(~fixed)[: max(wanted - int(fixed.sum()), 0)]:
+            if (~fixed).sum() > 1:
+                fixed[i] = True  # the oldest optimized ones, never the newest
         return build_window(
             kfs,
             fixed,
@@ -161,6 +184,7 @@ class LocalMapper:
             self.K,
             backend,
             self.config.features.scale_factor,
+            points=in_window,
         )
 
 

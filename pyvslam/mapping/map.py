@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import MapError
 from ..geometry import invert
 from ..types import Keypoints, MapPoints
+from .covisibility import CovisibilityGraph, shared_points
 
 log = logging.getLogger(__name__)
 
@@ -88,8 +89,10 @@ class Map:
         self.found = np.zeros(capacity, np.int32)
         self.first_kf = np.zeros(capacity, np.int64)
         self.generation = 0  # advanced by every write except the tracking counters
-        self._size = 0  # ids below this have been used at least once
+        self._size = 0  # ids below this have been handed out
         self._next_kf_id = first_keyframe_id
+        self._graph = CovisibilityGraph()
+        self._graph_generation = -1  # the generation the graph's weights were computed at
 
     # ---- points -------------------------------------------------------------------------
     @property
@@ -111,14 +114,13 @@ class Map:
         return MapPoints(ids, self.xyz[ids], self.desc[ids])
 
     def add_points(self, xyz: np.ndarray, desc: np.ndarray, kf_id: int, n_obs: int) -> np.ndarray:
-        """Add points; returns their (P,) int64 ids (free slots first, lowest first)."""
+        """Add points; returns their (P,) int64 ids, new ones: an id is never used twice, so an
+        id held anywhere names the same point or a dead one (see :meth:`living`)."""
         n = len(xyz)
-        free = np.flatnonzero(~self.alive[: self._size])[:n]
-        extra = n - len(free)
-        if self._size + extra > len(self.alive):
-            self._grow(max(2 * len(self.alive), self._size + extra))
-        ids = np.r_[free, np.arange(self._size, self._size + extra)].astype(np.int64)
-        self._size += extra
+        if self._size + n > len(self.alive):
+            self._grow(max(2 * len(self.alive), self._size + n))
+        ids = np.arange(self._size, self._size + n, dtype=np.int64)
+        self._size += n
         self.xyz[ids] = xyz
         self.desc[ids] = desc
         self.alive[ids] = True
@@ -225,6 +227,15 @@ class Map:
         self.generation += 1
 
     # ---- keyframes ----------------------------------------------------------------------
+    def covisibility(self) -> CovisibilityGraph:
+        """The covisibility graph, its weights brought up to date with the observations."""
+        if self._graph_generation != self.generation:
+            kfs = [kf for kf in self.keyframes if kf.has_data]
+            shared = shared_points([kf.point_ids for kf in kfs], self._size)
+            self._graph.update([kf.id for kf in kfs], shared)
+            self._graph_generation = self.generation
+        return self._graph
+
     def add_keyframe(
         self,
         frame_index: int,
@@ -261,7 +272,11 @@ class Map:
         return np.flatnonzero(seen & self.alive)
 
     def release_old_keyframes(self, keep: int) -> None:
-        """Keep full data for the last ``keep`` keyframes; drop it (and orphaned points) before."""
+        """Keep full data for the last ``keep`` keyframes; drop it (and orphaned points) before.
+
+        A released keyframe keeps its covisibility edges as they were at its release.
+        """
+        self.covisibility()
         for kf in self.keyframes[:-keep] if keep > 0 else self.keyframes:
             if not kf.has_data:
                 continue
