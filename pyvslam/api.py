@@ -302,12 +302,13 @@ class _RunState:
         return self.result
 
     def _finish_vo(self, partial: bool) -> None:
-        """The odometry's last deferred window (``backend.deferred_s``) into the map."""
+        """The odometry's last deferred window (``backend.deferred_s``) into the map, and its
+        helper process let go."""
         if not partial:
-            self.vo.finish()
+            self.vo.close()
             return
         try:  # after an error or an interrupt: the trajectory so far matters more
-            self.vo.finish()
+            self.vo.close()
         except Exception:
             log.exception("the last bundle adjustment could not be applied")
 

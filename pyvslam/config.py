@@ -109,6 +109,7 @@ class BackendConfig:
     # Optimize in a helper process while the front end runs in its own thread (gtsam holds the
     # GIL while it optimizes, which would stop that thread); the same result either way.
     helper_process: bool = True
+    helper_timeout_s: float = 120.0  # a window not back by then: the helper is hung (an error)
     # A keyframe's window may be optimized while the frames of the next deferred_s seconds (of
     # the sequence's own time) are tracked: it is written into the map before the first frame
     # that much later, or at the next keyframe if that comes first. As ORB-SLAM's local mapping

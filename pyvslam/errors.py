@@ -48,6 +48,10 @@ class ModelError(FilterError):
     """A detector model file is missing, corrupt or does not fit the filter."""
 
 
+class BackendError(PyVslamError):
+    """The optimizer could not be reached in time (a hung helper process)."""
+
+
 class MapError(PyVslamError):
     """The map was written against its rules (a program error, never bad input)."""
 

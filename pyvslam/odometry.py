@@ -257,6 +257,18 @@ class VisualOdometry:
             T_wc = self.mapper.write_pending(self.map, invert(self._T_cw_last))
             self._T_cw_last = invert(T_wc)
 
+    def close(self) -> None:
+        """Write the last window and let go of the helper process; the results stay readable.
+        ``with VisualOdometry(...) as vo:`` calls it at the end of the block."""
+        self.finish()
+        self.mapper.close()
+
+    def __enter__(self) -> VisualOdometry:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def _on_lost(
         self, frame: Frame, kps: Keypoints, uv: np.ndarray, n_matches: int, n_inliers: int
     ) -> _Outcome:

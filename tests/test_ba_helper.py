@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +18,7 @@ from pyvslam.backend.bundle_adjustment import BAProblem, bundle_adjust
 from pyvslam.backend.helper import BundleAdjustHelper, shared_helper
 from pyvslam.backend.synthetic import make_window
 from pyvslam.config import VOConfig, override
+from pyvslam.errors import BackendError
 from pyvslam.odometry import VisualOdometry
 
 
@@ -63,7 +66,44 @@ def test_a_dead_helper_falls_back_to_in_process(helper, caplog):
     with caplog.at_level(logging.WARNING, logger=helper_module.__name__):
         assert helper.solve(problem) is None
     assert helper.failed and "died" in caplog.text
-    assert helper.solve(problem) is None  # stays in-process, no second start
+    assert helper.solve(problem) is None  # a fresh helper starts, not ready yet: in-process
+    assert helper.restarts == 1 and not helper.failed
+    assert helper.wait_ready(30)
+    assert helper.solve(problem) is not None  # the replacement serves
+
+
+def test_a_hung_helper_is_a_clear_error_and_is_replaced(helper):
+    problem = make_window(2, n_kf=4, n_points=100, obs_per_point=3.0).problem
+    os.kill(helper._proc.pid, signal.SIGSTOP)  # an optimizer that never answers
+    with pytest.raises(BackendError, match="no answer within 0.5 s"):
+        helper.solve(problem, timeout_s=0.5)
+    assert helper.failed and helper._proc is None
+    helper.start()
+    assert helper.wait_ready(30) and helper.solve(problem, timeout_s=30) is not None
+
+
+def test_the_helper_process_does_not_change_the_environment(helper):
+    environ = Path(f"/proc/{helper._proc.pid}/environ")
+    if not environ.exists():
+        pytest.skip("no /proc here")
+    child = dict(item.split("=", 1) for item in environ.read_text().split("\0") if "=" in item)
+    assert child.get("PYTHONPATH") == os.environ.get("PYTHONPATH")
+
+
+def test_an_odometry_starts_no_process_until_it_optimizes_and_close_lets_go():
+    from pyvslam.datasets import open_sequence
+
+    seq = open_sequence(None)
+    shared_helper().close()
+    with VisualOdometry(seq.camera) as vo:
+        assert vo.mapper._helper is None  # constructing it started nothing
+        i = 0
+        while vo.map is None:  # until the first map's bundle adjustment
+            vo.process(seq.frame(i))
+            i += 1
+        started = vo.mapper._helper
+        assert started is not None and started.users >= 1
+    assert vo.mapper._helper is None and started.users == 0 and started._proc is None
 
 
 def test_not_ready_yet_means_in_process():

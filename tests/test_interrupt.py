@@ -109,7 +109,7 @@ def _helper_children(pid: int) -> list[int] | None:
     out = []
     for child in children:
         cmdline = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
-        if b"pyvslam.backend.helper" in cmdline:
+        if any(b"pyvslam.backend.helper" in part for part in cmdline):
             out.append(int(child))
     return out
 

@@ -38,6 +38,8 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
+from ..errors import BackendError
+
 log = logging.getLogger(__name__)
 
 
@@ -60,8 +62,20 @@ class BundleAdjustHelper:
         self._asked: set[int] = set()  # tickets sent, not answered yet
         self._answers: dict[int, Any] = {}  # answered, not collected yet
         self.failed = False  # the helper could not start or died: windows stay in-process
+        self.restarts = 0  # helpers started again after one died (at most MAX_RESTARTS)
+        self.users = 0  # odometries using it (acquire/release)
         self.cpu_seconds = 0.0  # CPU time the helper spent optimizing, summed over windows
         self.windows = 0  # windows the helper optimized
+
+    def acquire(self) -> None:
+        """One more user (an odometry's local mapper); see :meth:`release`."""
+        self.users += 1
+
+    def release(self) -> None:
+        """One user fewer; the process stops with the last (a later window starts it again)."""
+        self.users = max(self.users - 1, 0)
+        if self.users == 0:
+            self.close()
 
     def start(self) -> None:
         """Start the helper in the background (returns at once; idempotent)."""
@@ -81,21 +95,21 @@ class BundleAdjustHelper:
         self._asked, self._answers = set(), {}
 
     def _start(self) -> None:
-        if self._proc is not None or self.failed:
+        if self._proc is not None:
             return
+        if self.failed:  # it died: a fresh one, a few times in a process's life
+            if self.restarts >= MAX_RESTARTS:
+                return
+            self.restarts += 1
+            self.failed = False
         parent_end, child_end = socket.socketpair()
-        # the child imports this very package, wherever it came from (an install, a checkout)
+        # The child imports this very package, wherever it came from (an install, a checkout):
+        # its folder goes first on the child's own sys.path; the environment stays as it is.
         package_root = str(Path(__file__).resolve().parents[2])
-        path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)
-        env = {
-            **os.environ,
-            "PYTHONPATH": path,
-            "OMP_NUM_THREADS": "1",
-            "OPENBLAS_NUM_THREADS": "1",
-        }
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", __name__, str(child_end.fileno())],
+                [sys.executable, "-c", _BOOT, package_root, str(child_end.fileno())],
                 pass_fds=(child_end.fileno(),),
                 stdin=subprocess.DEVNULL,
                 env=env,
@@ -103,6 +117,7 @@ class BundleAdjustHelper:
         except (OSError, ValueError) as exc:  # ValueError: no pass_fds (Windows)
             log.warning("no bundle-adjustment helper process (%s): BA runs in-process", exc)
             self.failed = True
+            self.restarts = MAX_RESTARTS  # it cannot start here: no point in trying again
             parent_end.close()
             return
         finally:
@@ -127,11 +142,19 @@ class BundleAdjustHelper:
             self._asked.add(ticket)
             return ticket
 
-    def collect(self, ticket: int | None) -> Any | None:
+    def collect(self, ticket: int | None, timeout_s: float | None = None) -> Any | None:
         """The result of a submitted window (waits for it), or None when the helper failed.
 
         An interrupt while waiting stops the helper (its answers would come late) and is
         re-raised; the next window starts a fresh helper.
+
+        Args:
+            ticket: what :meth:`submit` returned (None: nothing to collect).
+            timeout_s: the longest wait, seconds (None: no limit).
+
+        Raises:
+            BackendError: no answer within ``timeout_s`` (a hung optimizer); the helper is
+                stopped, and the next window starts a fresh one.
         """
         self._adopt()
         if ticket is None:
@@ -139,11 +162,20 @@ class BundleAdjustHelper:
         with self._lock:
             try:
                 while ticket not in self._answers and ticket in self._asked:
+                    if timeout_s is not None and not self._conn.poll(timeout_s):
+                        pid = self._proc.pid if self._proc is not None else None
+                        self._stop(failed=True)
+                        raise BackendError(
+                            f"the bundle-adjustment helper process (pid {pid}) gave no answer "
+                            f"within {timeout_s:g} s (backend.helper_timeout_s); it was stopped"
+                        )
                     answer_to, *answer = self._conn.recv()
                     self._asked.discard(answer_to)
                     self._answers[answer_to] = answer
             except (EOFError, OSError) as exc:
                 self._died(exc)
+            except BackendError:
+                raise
             except BaseException:
                 self._stop(failed=False)
                 raise
@@ -159,10 +191,10 @@ class BundleAdjustHelper:
             return None
         return value
 
-    def solve(self, problem: Any, **options: Any) -> Any | None:
+    def solve(self, problem: Any, timeout_s: float | None = None, **options: Any) -> Any | None:
         """``bundle_adjust(problem, **options)`` computed by the helper, or None when it cannot
-        (the caller then optimizes in-process)."""
-        return self.collect(self.submit(problem, **options))
+        (the caller then optimizes in-process); ``timeout_s`` as in :meth:`collect`."""
+        return self.collect(self.submit(problem, **options), timeout_s)
 
     def _died(self, exc: BaseException) -> None:
         log.warning("bundle-adjustment helper died (%s): BA runs in-process", exc)
@@ -214,6 +246,14 @@ class BundleAdjustHelper:
                 self._proc = None
             self._ready = False
 
+
+MAX_RESTARTS = 3  # fresh helpers after one died, per process
+
+# The child's first line: this package's folder on its own sys.path, then the serving loop.
+_BOOT = (
+    "import sys; sys.path.insert(0, sys.argv[1]); "
+    "from pyvslam.backend.helper import _serve; _serve(int(sys.argv[2]))"
+)
 
 _shared: BundleAdjustHelper | None = None
 _shared_lock = threading.Lock()

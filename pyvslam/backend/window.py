@@ -115,11 +115,14 @@ def build_window(
     return Window(list(keyframes), generation, pids, obs_kf, obs_kp, problem, options)
 
 
-def solve_window(window: Window, helper: BundleAdjustHelper | None = None) -> BAResult:
-    """Optimize a window: in the helper process when there is one that can, else here."""
+def solve_window(
+    window: Window, helper: BundleAdjustHelper | None = None, timeout_s: float | None = None
+) -> BAResult:
+    """Optimize a window: in the helper process when there is one that can (waiting at most
+    ``timeout_s``), else here."""
     from .bundle_adjustment import bundle_adjust
 
-    res = helper.solve(window.problem, **window.options) if helper is not None else None
+    res = helper.solve(window.problem, timeout_s, **window.options) if helper else None
     return res if res is not None else bundle_adjust(window.problem, **window.options)
 
 

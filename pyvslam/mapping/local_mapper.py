@@ -56,7 +56,14 @@ class LocalMapper:
         """The helper process's handle, started on first use (None: in this process)."""
         if self._helper is None and self._helper_getter is not None:
             self._helper = self._helper_getter()
+            self._helper.acquire()
         return self._helper
+
+    def close(self) -> None:
+        """Let go of the helper process (it stops when no mapper of the process uses it)."""
+        if self._helper is not None:
+            self._helper.release()
+        self._helper, self._helper_getter = None, None
 
     @property
     def pending(self) -> bool:
@@ -77,7 +84,7 @@ class LocalMapper:
             return
         window = self._window(the_map, n_fixed=1)
         if window is not None:
-            self._write(the_map, window, solve_window(window, self.helper))
+            self._write(the_map, window, self._solve(window))
 
     # ---- a new keyframe -----------------------------------------------------------------
     def insert_keyframe(
@@ -132,12 +139,16 @@ class LocalMapper:
         window, ticket, newest = self._pending
         self._pending = None
         helper = self._helper
-        res = helper.collect(ticket) if helper is not None and ticket is not None else None
+        timeout = self.config.backend.helper_timeout_s
+        res = helper.collect(ticket, timeout) if helper is not None and ticket is not None else None
         if res is None:  # no helper took it, or it failed: the same optimization, here
             res = solve_window(window)
         before = newest.T_world_cam.copy()
         self._write(the_map, window, res)
         return newest.T_world_cam @ invert(before) @ T_world_cam
+
+    def _solve(self, window: Window):
+        return solve_window(window, self.helper, self.config.backend.helper_timeout_s)
 
     def _write(self, the_map: Map, window: Window, res) -> None:
         stats = apply_window(the_map, window, res)
