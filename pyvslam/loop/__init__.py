@@ -1,0 +1,1 @@
+"""Loop closing: Sim(3) between two keyframes from matched map points."""

@@ -1,0 +1,1 @@
+"""Place recognition: a bag-of-binary-words vocabulary and a keyframe database."""
