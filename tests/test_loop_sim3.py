@@ -52,6 +52,7 @@ def test_sim3_matrix_helpers_invert_and_decompose():
     assert np.abs(S @ sim3_inverse(S) - np.eye(4)).max() < 1e-12
     s, R, t = sim3_parts(S)
     assert abs(s - SCALE) < 1e-12 and np.abs(R - ROT).max() < 1e-12
+    assert np.array_equal(t, TRANS)
 
 
 def test_ransac_3d_without_noise_is_exact_to_1e6():

@@ -26,7 +26,6 @@ from ..datasets.kitti import list_images
 from ..datasets.tum import read_rgb_list
 from ..errors import DatasetError
 from ..frontend.features import OrbExtractor
-
 from ._kernels import kmeanspp_seeds, majority_centres, nearest_centre
 from .vocabulary import Vocabulary, VocabularyError, assemble, check_descriptors, words64
 
@@ -150,7 +149,8 @@ def _idf(voc: Vocabulary, images: list[np.ndarray]) -> np.ndarray:
     idf = np.zeros(voc.n_words)
     seen = images_with > 0
     idf[seen] = np.log(len(images) / images_with[seen])
-    return idf
+    # Rounded to what a saved file holds (float32), so that loading gives the same vocabulary.
+    return idf.astype(np.float32).astype(np.float64)
 
 
 # ---- from image folders ---------------------------------------------------------------------

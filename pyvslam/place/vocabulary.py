@@ -169,7 +169,7 @@ class Vocabulary:
             centres=self.centres,
             n_children=self.n_children.astype(np.uint16),
             node_level=self.node_level.astype(np.uint8),
-            idf=self.idf.astype(np.float32),
+            idf=self.idf.astype(np.float32),  # training rounds idf to float32 already
         )
         tmp.replace(path)  # a reader never sees half a file
         return path
