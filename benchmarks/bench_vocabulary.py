@@ -4,9 +4,9 @@ Usage: python benchmarks/bench_vocabulary.py [--data-root ../shared/data] [--rep
        [--vocabulary FILE] [--frame 40] [--n 1000]
 
 Extracts the frame's ORB with the odometry's extractor, keeps the first ``--n`` descriptors
-and times ``transform`` (median of ``--repeat`` calls, wall clock and CPU time of this process;
-on a shared machine the CPU time is the steadier figure), after one untimed call that loads the
-compiled kernel. Also prints the cost of one database query against keyframes of the clip.
+and times ``transform`` (median of ``--repeat`` calls per clock, wall and CPU time of this
+process; on a shared machine the CPU time is the steadier figure), after one untimed call that
+loads the compiled kernel. Also prints the cost of one database query against keyframes of the clip.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import argparse
 import os
 import sys
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -30,14 +31,10 @@ from pyvslam.place.vocabulary import Vocabulary, default_vocabulary
 
 
 def median_ms(fn, repeat: int) -> tuple[float, float]:
-    """Median wall and CPU milliseconds of ``repeat`` calls."""
-    walls, cpus = [], []
-    for _ in range(repeat):
-        w, c = time.perf_counter(), time.process_time()
-        fn()
-        walls.append(time.perf_counter() - w)
-        cpus.append(time.process_time() - c)
-    return 1e3 * float(np.median(walls)), 1e3 * float(np.median(cpus))
+    """Median wall and CPU milliseconds of one call, over ``repeat`` calls of each clock."""
+    wall = timeit.repeat(fn, number=1, repeat=repeat)
+    cpu = timeit.repeat(fn, timer=time.process_time, number=1, repeat=repeat)
+    return 1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu))
 
 
 def main() -> int:

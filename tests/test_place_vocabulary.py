@@ -13,6 +13,7 @@ from pyvslam.place.vocabulary import (
     VocabularyError,
     default_vocabulary,
     score_l1,
+    shared_nodes,
     vocabulary_path,
 )
 from tests.place_data import landmarks, small_vocabulary, view
@@ -118,6 +119,15 @@ def test_shipped_vocabulary_loads_and_fits_the_budget():
     assert (voc.k, voc.levels) == (10, 5)
     assert voc.n_words > 50_000
     assert np.all(voc.idf >= 0)
+    _, nodes = voc.transform(landmarks(200, seed=9))
+    assert set(voc.node_level[nodes].tolist()) == {2}  # the default direct index
+
+
+def test_shared_nodes_pair_the_features_of_each_node():
+    a = np.array([5, 3, 5, 9, 3], np.int32)
+    b = np.array([3, 7, 5, 5], np.int32)
+    pairs = shared_nodes(a, b)
+    assert [(ia.tolist(), ib.tolist()) for ia, ib in pairs] == [([1, 4], [0]), ([0, 2], [2, 3])]
 
 
 def _textured_images(folder, n: int) -> None:

@@ -28,6 +28,7 @@ from ._kernels import descend_tree
 log = logging.getLogger(__name__)
 
 VOCABULARY_FILE = "orb_k10_l5.npz"  # the shipped vocabulary, in data/vocabulary/
+DIRECT_LEVEL = 2  # default level of the direct index (see Vocabulary.transform)
 _FORMAT = 1  # bumped when the arrays of a saved vocabulary change meaning
 
 
@@ -74,6 +75,27 @@ def score_l1(a: BowVector, b: BowVector) -> float:
     _, ia, ib = np.intersect1d(a.word_ids, b.word_ids, assume_unique=True, return_indices=True)
     x, y = a.weights[ia] / na, b.weights[ib] / nb
     return float(0.5 * np.sum(x + y - np.abs(x - y)))
+
+
+def shared_nodes(nodes_a: np.ndarray, nodes_b: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per direct-index node that both images use, the features of each there.
+
+    ORB-SLAM's ``SearchByBoW`` compares descriptors only within such a node.
+
+    Args:
+        nodes_a, nodes_b: (N_a,), (N_b,) node rows from :meth:`Vocabulary.transform`.
+    Returns:
+        [(indices into a, indices into b)], one pair of int64 arrays per shared node, in
+        ascending node order.
+    """
+    out = []
+    order_a, order_b = np.argsort(nodes_a, kind="stable"), np.argsort(nodes_b, kind="stable")
+    sa, sb = nodes_a[order_a], nodes_b[order_b]
+    for node in np.intersect1d(sa, sb):
+        ia = order_a[np.searchsorted(sa, node, "left") : np.searchsorted(sa, node, "right")]
+        ib = order_b[np.searchsorted(sb, node, "left") : np.searchsorted(sb, node, "right")]
+        out.append((ia, ib))
+    return out
 
 
 @dataclass(frozen=True)
@@ -140,13 +162,14 @@ class Vocabulary:
 
         Args:
             descriptors: (N, 32) uint8 ORB descriptors of one image.
-            direct_level: tree level (0 = root) of the direct index; default ``levels - 2``
-                (ORB-SLAM's four levels up from the leaves of a six-level tree, scaled).
+            direct_level: tree level (0 = root) of the direct index; default
+                :data:`DIRECT_LEVEL` (level 2: 100 nodes for k = 10, as ORB-SLAM's index four
+                levels up from the leaves of its six-level tree)
         Returns:
             (bow, nodes): the vector, and (N,) int32 the node row each descriptor passed at
             ``direct_level``; descriptors sharing a node are the ones worth matching.
         """
-        level = max(self.levels - 2, 0) if direct_level is None else direct_level
+        level = min(DIRECT_LEVEL, self.levels) if direct_level is None else direct_level
         words, nodes = self.quantize(descriptors, level)
         weights = self.idf[words]
         keep = weights > 0  # a word seen in every training image says nothing
