@@ -23,11 +23,33 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from numba import njit
+
 from pyvslam.config import FeatureConfig
 from pyvslam.datasets import open_sequence
 from pyvslam.frontend.features import OrbExtractor
+from pyvslam.frontend.matching import POPCOUNT
 from pyvslam.place.database import KeyframeDatabase
 from pyvslam.place.vocabulary import Vocabulary, default_vocabulary
+
+
+@njit(cache=True)
+def descend_with_table(desc, centres, first_child, n_children, popcount):
+    """The tree descent of pyvslam.place._kernels with 32 lookups in a 256-entry table."""
+    leaf = np.empty(desc.shape[0], np.int32)
+    for i in range(desc.shape[0]):
+        node = 0
+        while n_children[node] > 0:
+            best, best_c = 1 << 30, -1
+            for c in range(first_child[node], first_child[node] + n_children[node]):
+                h = 0
+                for b in range(32):
+                    h += popcount[desc[i, b] ^ centres[c, b]]
+                if h < best:
+                    best, best_c = h, c
+            node = best_c
+        leaf[i] = node
+    return leaf
 
 
 def median_ms(fn, repeat: int) -> tuple[float, float]:
@@ -54,6 +76,10 @@ def main() -> int:
     wall, cpu = median_ms(lambda: voc.transform(desc), args.repeat)
     print(f"vocabulary: {voc.n_words} words, k={voc.k}, levels={voc.levels}")
     print(f"transform of {len(desc)} descriptors: {wall:.3f} ms wall, {cpu:.3f} ms CPU (median)")
+    tree = (desc, voc.centres, voc.first_child, voc.n_children, POPCOUNT)
+    descend_with_table(*tree)
+    wall, cpu = median_ms(lambda: descend_with_table(*tree), args.repeat)
+    print(f"  the descent alone with a 256-entry table: {wall:.3f} ms wall, {cpu:.3f} ms CPU")
 
     db = KeyframeDatabase()
     for i in range(0, len(seq), 2):

@@ -2,9 +2,10 @@
 
 Both loops are Hamming distances between 256-bit ORB descriptors and a handful of cluster
 centres. A descriptor is read as four 64-bit words and each word's bits are counted with the
-SWAR bit trick (:func:`popcount64`): on 1000 descriptors against a tree's centres that is ten
-times faster than 32 lookups in a 256-entry popcount table, and the transform of an image has
-to fit in a few milliseconds. In numpy each level would build an (N, k, 32) array instead.
+SWAR bit trick (:func:`popcount64`): the transform of an image has to fit in a few
+milliseconds, and the same descent with 32 lookups in a 256-entry popcount table per distance
+takes twice as long as the whole transform (``benchmarks/bench_vocabulary.py``). In numpy each
+level would build an (N, k, 32) array instead.
 """
 
 from __future__ import annotations
