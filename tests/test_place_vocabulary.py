@@ -47,6 +47,17 @@ def test_each_step_goes_to_the_nearest_child(voc):
         assert words[i] == voc.word_of_node[node]  # ... whose word is reported
 
 
+def test_tree_structure_is_consistent(voc):
+    parents = np.flatnonzero(voc.n_children > 0)
+    children = np.concatenate([voc.first_child[p] + np.arange(voc.n_children[p]) for p in parents])
+    # Every node but the root is the child of exactly one node, one level further down.
+    assert np.array_equal(np.sort(children), np.arange(1, len(voc.centres)))
+    level_of_parent = np.repeat(voc.node_level[parents], voc.n_children[parents])
+    assert np.array_equal(voc.node_level[children], level_of_parent + 1)
+    assert voc.node_level.max() == voc.levels
+    assert np.array_equal(np.sort(voc.word_of_node[voc.n_children == 0]), np.arange(voc.n_words))
+
+
 def test_training_and_transform_are_deterministic(voc):
     again = small_vocabulary()
     for name in ("centres", "n_children", "node_level", "idf"):
