@@ -77,7 +77,9 @@ class RunResult:
         if self.counts.get("reinitializations"):
             text += f", {self.counts['reinitializations']} reinitializations"
         if self.ate is not None:
-            text += f", ATE RMSE {self.ate.rmse:.3f} (Sim3)"
+            n_seg = max(len(self.ate.segments), 1)
+            text += f", ATE RMSE {self.ate.rmse:.3f} (Sim3"
+            text += f", {n_seg} segments each aligned, pooled)" if n_seg > 1 else ")"
         if self.partial:
             text += " (partial)"
         return text
@@ -146,6 +148,28 @@ def _skipped_record(index: int, timestamp: float, error: str) -> dict[str, Any]:
     return {"index": index, "timestamp": timestamp, "state": TrackState.SKIPPED.name,
             "keypoints": 0, "kept": 0, "repeated": 0, "matches": 0, "inliers": 0, "map_points": 0,
             "keyframe": False, "timings_ms": {}, "filter_stats": None, "error": error}
+
+
+def map_segments(
+    traj: Trajectory, records: list[dict[str, Any]], breaks: list[dict[str, Any]]
+) -> tuple[list[Trajectory], list[tuple[int, int]]]:
+    """The trajectory cut where each new map begins, with each piece's (first, last) frame.
+
+    A break at frame ``k`` (``VisualOdometry.breaks``) lets the old map go: every pose from
+    frame ``k``'s timestamp on belongs to a later map. Frame indices come from the per-frame
+    ``records`` (``index``, ``timestamp``).
+    """
+    from .evaluation import split_at_times
+
+    time_of = {int(rec["index"]): float(rec["timestamp"]) for rec in records}
+    starts = [time_of[int(b["frame"])] for b in breaks if int(b["frame"]) in time_of]
+    pieces = split_at_times(traj, starts)
+    index_of = {float(rec["timestamp"]): int(rec["index"]) for rec in records}
+    frames = [
+        (index_of.get(float(p.timestamps[0]), -1), index_of.get(float(p.timestamps[-1]), -1))
+        for p in pieces
+    ]
+    return pieces, frames
 
 
 def run(
@@ -312,11 +336,13 @@ class _RunState:
             log.exception("the last bundle adjustment could not be applied")
 
     def _evaluate(self, traj: Trajectory, gt: Trajectory) -> Any:
+        """Sim(3) ATE per map segment (a new map has its own scale), errors pooled."""
         from .errors import EvaluationError
-        from .evaluation import evaluate
+        from .evaluation import evaluate_segments
 
+        segments, frames = map_segments(traj, self.records, getattr(self.vo, "breaks", []))
         try:
-            return evaluate(traj, gt, align="sim3")
+            return evaluate_segments(segments, gt, align="sim3", frames=frames)
         except EvaluationError as exc:
             log.warning("no evaluation: %s", exc)
             return None

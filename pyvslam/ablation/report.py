@@ -36,6 +36,8 @@ class Cell:
         ate: ATE figure name -> its spread over runs (metres, Sim(3)-aligned).
         lost, reinit, posed, fps: spread over runs of LOST frames, reinitializations,
             frames posed and frames/s.
+        segments: spread over runs of the map segments evaluated (a run that started new maps
+            is aligned per map, its RMSE pooled over them; see ``evaluation.segments``).
         rmse_by_seed: seed -> RMSE, the runs that enter the paired test.
     """
 
@@ -51,6 +53,7 @@ class Cell:
     posed: Spread
     fps: Spread
     rmse_by_seed: dict[int, float]
+    segments: Spread
 
 
 def make_cell(sequence: str, label: str, outcomes: list[dict[str, Any] | None]) -> Cell:
@@ -68,7 +71,13 @@ def make_cell(sequence: str, label: str, outcomes: list[dict[str, Any] | None]) 
         posed=spread([o.get("frames_posed") for o in ok]),
         fps=spread([o.get("fps") for o in ok]),
         rmse_by_seed={int(o["seed"]): float(o["ate"]["rmse"]) for o in with_ate},
+        segments=spread([n_segments(o["ate"]) for o in with_ate]),
     )
+
+
+def n_segments(ate: dict[str, Any]) -> int:
+    """Map segments an ``ate`` record was evaluated in (1 for a record without the key)."""
+    return int(ate.get("n_segments", 1))
 
 
 def build_cells(plan: Plan, outcomes: list[dict[str, Any] | None]) -> list[Cell]:
@@ -106,6 +115,7 @@ def summary_rows(cells: list[Cell]) -> list[dict[str, Any]]:
                    change_pct=change_percent(base.ate["rmse"].median, c.ate["rmse"].median)
                    if base else math.nan,
                    lost_median=c.lost.median, reinit_median=c.reinit.median,
+                   segments_median=c.segments.median,
                    posed_median=c.posed.median, fps_median=c.fps.median)
         rows.append(row)
     return rows
@@ -123,9 +133,9 @@ def paired_rows(cells: list[Cell]) -> list[tuple[Cell, Paired]]:
 
 def _ate_table(cells: list[Cell], rows: list[dict[str, Any]]) -> list[str]:
     lines = [
-        "| filter | runs ok/failed | RMSE median | RMSE IQR | RMSE range | std | max | min "
-        "| change vs none | frames posed | LOST frames | reinit. | frames/s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ("| filter | runs ok/failed | RMSE median | RMSE IQR | RMSE range | std | max | min "
+         "| change vs none | frames posed | LOST frames | reinit. | segments | frames/s |"),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c, row in zip(cells, rows):
         r = c.ate["rmse"]
@@ -137,7 +147,8 @@ def _ate_table(cells: list[Cell], rows: list[dict[str, Any]]) -> list[str]:
             f"| {c.filter} | {c.n_ok}/{c.n_failed} | {_fmt(r.median)} | {iqr} | {_range(r)} "
             f"| {_fmt(c.ate['std'].median)} | {_fmt(c.ate['max'].median)} "
             f"| {_fmt(c.ate['min'].median)} | {change_txt} | {_fmt(c.posed.median, 0)} "
-            f"| {_fmt(c.lost.median, 0)} | {_fmt(c.reinit.median, 0)} | {_fmt(c.fps.median, 2)} |"
+            f"| {_fmt(c.lost.median, 0)} | {_fmt(c.reinit.median, 0)} "
+            f"| {_range(c.segments, 0)} | {_fmt(c.fps.median, 2)} |"
         )
     return lines
 
@@ -157,6 +168,10 @@ def _notes(cells: list[Cell]) -> list[str]:
         if c.ate["rmse"].identical:
             notes.append(f"- {c.sequence} [{c.filter}]: all {c.ate['rmse'].n} runs gave the "
                          "same RMSE: the seed does not change this configuration's result.")
+        if c.segments.n and c.segments.hi > 1:
+            notes.append(f"- {c.sequence} [{c.filter}]: runs started new maps ({_range(c.segments, 0)} "
+                         "segments): each map segment is aligned with its own Sim(3) and the "
+                         "RMSE pooled over all segments' errors.")
         if c.n_no_ate:
             notes.append(f"- {c.sequence} [{c.filter}]: {c.n_no_ate} successful run(s) have no "
                          "ATE (no ground truth, or fewer than 3 posed frames).")
@@ -237,6 +252,7 @@ def run_rows(plan: Plan, outcomes: list[dict[str, Any] | None]) -> list[dict[str
             "frames_processed": o.get("frames_processed", ""),
             "frames_posed": o.get("frames_posed", ""), "lost": counts.get("LOST", ""),
             "reinitializations": counts.get("reinitializations", ""),
+            "segments": n_segments(ate) if ate else "",
             "fps": o.get("fps", ""), "folder": job.folder, "error": o.get("error") or "",
         })
     return rows

@@ -48,6 +48,9 @@ class AteResult:
         gt_positions: (M, 3) matched ground-truth positions.
         align: "sim3", "se3" or "none".
         max_diff: association tolerance used (s).
+        segments: per map segment figures (:class:`~pyvslam.evaluation.segments.SegmentAte`)
+            when the estimate was evaluated in segments (``evaluate_segments``), each aligned
+            on its own and the statistics above pooled over all of them; () otherwise.
     """
 
     rmse: float
@@ -66,6 +69,7 @@ class AteResult:
     gt_positions: np.ndarray
     align: str = "sim3"
     max_diff: float = 0.01
+    segments: tuple = ()
 
     def __post_init__(self) -> None:
         m = self.n_matched
@@ -97,6 +101,12 @@ class AteResult:
         out: dict[str, Any] = {k: float(getattr(self, k)) for k in keys}
         out["n_matched"] = int(self.n_matched)
         out["align"] = self.align
+        if self.segments:
+            from .segments import POOLING
+
+            out["n_segments"] = len(self.segments)
+            out["pooling"] = POOLING
+            out["segments"] = [seg.as_dict() for seg in self.segments]
         return out
 
     def summary(self) -> str:
@@ -104,9 +114,15 @@ class AteResult:
         return (
             f"ATE ({self.align}) rmse {self.rmse:.4f} mean {self.mean:.4f} "
             f"median {self.median:.4f} std {self.std:.4f} max {self.max:.4f} "
-            f"min {self.min:.4f} over {self.n_matched} poses; scale {self.scale:.4f}; "
+            f"min {self.min:.4f} over {self.n_matched} poses{self._segments_text()}; "
+            f"scale {self.scale:.4f}; "
             f"RPE(1 frame) rmse {self.rpe_rmse:.4f} mean {self.rpe_mean:.4f}"
         )
+
+
+    def _segments_text(self) -> str:
+        n = len(self.segments)
+        return "" if n == 0 else f" in {n} segment{'s' if n > 1 else ''} (each aligned, pooled)"
 
 
 def evaluate(
