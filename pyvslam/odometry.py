@@ -278,6 +278,8 @@ class VisualOdometry:
         if ref is None or frame.index - ref.index > cfg.max_frames_apart:
             self._pending = _Pending(frame.index, frame.timestamp, kps, uv)
             return _Outcome(state)
+        if frame.index - ref.index < cfg.min_frames_apart:  # too short a baseline to try
+            return _Outcome(state)
         pairs = match_brute_force(
             ref.keypoints.descriptors,
             kps.descriptors,

@@ -281,6 +281,13 @@ def _best_pose(candidates, uv1, uv2, K, inliers, config: InitConfig, model: str,
     parallax = _parallax_deg(cos_par[good])
     if n_best < config.min_triangulated:
         return TwoViewRejection(f"{n_best} triangulated < {config.min_triangulated}", parallax)
+    n_inliers = int(inliers.sum())
+    if good.sum() < config.min_good_share * n_inliers:
+        return TwoViewRejection(
+            f"{int(good.sum())} of {n_inliers} inliers triangulate"
+            f" < {config.min_good_share:.0%}",
+            parallax,
+        )
     if n_second > 0.75 * n_best:
         return TwoViewRejection(f"ambiguous {model} pose ({n_best} vs {n_second} points)", parallax)
     if parallax < config.min_parallax_deg:
