@@ -43,28 +43,28 @@ class InitConfig:
     """Two-view initialization."""
 
     min_matches: int = 100
-    min_parallax_deg: float = 1.0  # of the 50th-largest triangulated point, as ORB-SLAM
+    min_parallax_deg: float = 1.5  # 50th-largest parallax; ORB-SLAM uses 1.0 (weak pairs drift)
     min_inliers: int = 80
     min_triangulated: int = 60
     ransac_threshold_px: float = 1.0
     # The first view is kept while it matches min_matches (ORB-SLAM's rule), for at most
     # max_frames_apart frames; the second view is at least min_frames_apart frames after it
-    # (at 30 Hz a hand-held camera moves too little in fewer for the translation to show).
-    max_frames_apart: int = 30
-    min_frames_apart: int = 5
+    # (the ``handheld`` preset: 5, as a 30 Hz hand-held camera moves 1.5 cm in that time).
+    max_frames_apart: int = 15
+    min_frames_apart: int = 1
     match_ratio: float = 0.8
     # The model of a general (non-planar) scene: "essential", the five-point essential matrix
     # (calibrated; USAC with local optimization), or "fundamental", ORB-SLAM's eight-point F.
     general_model: Literal["essential", "fundamental"] = "essential"
     essential_tries: int = 3  # USAC runs, each in its own sample order; the best score wins
     # Parallax no camera rotation explains (initializer.rotation_free_parallax); below it the
-    # pair waits, whatever its triangulated points say. 0: not checked (a hand-held camera that
-    # mostly turns in front of a roughly flat scene never shows 1 degree of it, yet its
-    # translation is observed well enough).
-    min_rotation_free_parallax_deg: float = 0.0
+    # pair waits, whatever its triangulated points say. It keeps wrong first maps off repeated
+    # texture (a third of the matches wrong), but a hand-held camera that mostly turns in front
+    # of a roughly flat scene never shows 1 degree of it: the ``handheld`` preset sets 0 (off).
+    min_rotation_free_parallax_deg: float = 1.0
     # ORB-SLAM's nMinGood: this share of the model's inliers must triangulate in front of both
-    # views and reproject well with the chosen pose, or its translation explains them poorly.
-    min_good_share: float = 0.9
+    # views and reproject well with the chosen pose (the ``handheld`` preset: 0.9, ORB-SLAM's).
+    min_good_share: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -164,3 +164,18 @@ def test_on_repeated_texture_the_best_of_three_essential_matrices_keeps_the_step
     angle = np.degrees(np.arccos(t @ t_gt / np.linalg.norm(t) / np.linalg.norm(t_gt)))
     assert angle < 10.0
     assert _angle_deg(T21[:3, :3], T21_gt[:3, :3]) < 1.5
+
+
+def test_most_inliers_must_triangulate_in_front_of_both_views():
+    """ORB-SLAM's nMinGood: matches that fit the epipolar geometry but lie behind a camera."""
+    R, t = _rot_y(3.0), np.array([0.3, 0.0, -1.0])  # camera 2 is 1 unit ahead of camera 1
+    rng = np.random.default_rng(5)
+    n = 150
+    behind = np.c_[rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.1, n), rng.uniform(0.3, 0.8, n)]
+    uv1, uv2 = _views(np.r_[_general_scene(), behind], R, t, noise=0.5)
+    res = initialize_two_view(uv1, uv2, K, InitConfig(min_good_share=0.9), seed=0)
+    assert isinstance(res, TwoViewRejection)
+    assert "inliers triangulate < 90%" in res.reason
+    accepted = initialize_two_view(uv1, uv2, K, InitConfig(min_good_share=0.0), seed=0)
+    assert isinstance(accepted, TwoViewResult), accepted
+    assert _angle_deg(accepted.T_cam2_cam1[:3, :3], R) < 0.5

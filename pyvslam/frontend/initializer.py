@@ -5,11 +5,16 @@ matrix by default, the best of three USAC runs; ORB-SLAM's fundamental matrix as
 both labelled "F") are fitted with RANSAC and scored by the symmetric transfer (H) or epipolar
 (F) errors of all matches; the homography wins when it explains at least 45% of the combined
 score (a planar or low-parallax scene), otherwise the epipolar model does. The winner's pose
-is accepted only with enough well-triangulated points and enough parallax, so a weak pair
-makes the caller wait for a later frame instead of starting a bad map. Parallax is checked
-twice: once as the part of the matches' motion that no rotation explains
-(:func:`rotation_free_parallax`, independent of the estimated translation) and once on the
-triangulated points, as ORB-SLAM does.
+is accepted only with enough well-triangulated points, one clear best pose, enough parallax
+on the triangulated points and, as ORB-SLAM's ``nMinGood``, a share of the model's inliers
+triangulated in front of both views (``min_good_share``); a weak pair makes the caller wait
+for a later frame instead of starting a bad map. By default parallax is also checked as the
+part of the matches' motion that no rotation explains (:func:`rotation_free_parallax`,
+independent of the estimated translation), which keeps wrong first maps off repeated texture.
+A hand-held camera that mostly turns in front of a roughly flat scene never shows a degree of
+that, yet its first maps five frames (1.5 cm) apart have their translation within about 10
+degrees: the ``handheld`` preset uses ORB-SLAM's rules alone (TUM fr1_rpy,
+benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
