@@ -58,7 +58,7 @@ def test_pooled_rmse_is_over_all_errors_not_a_mean_of_segment_rmses():
     assert res.rmse == pytest.approx(pooled, rel=1e-12)
     assert [s.rmse for s in res.segments] == pytest.approx([p.rmse for p in parts], rel=1e-12)
     assert res.rpe_rmse == pytest.approx(
-        np.sqrt((49 * parts[0].rpe_rmse**2 + 49 * parts[1].rpe_rmse**2) / 98), rel=1e-12
+        np.sqrt((49 * parts[0].rpe_rmse ** 2 + 49 * parts[1].rpe_rmse ** 2) / 98), rel=1e-12
     )
 
 
@@ -110,10 +110,18 @@ def test_ablation_report_counts_segments():
         ate = {"rmse": rmse, "std": 0.0, "max": rmse, "min": 0.0}
         if n_seg is not None:
             ate["n_segments"] = n_seg
-        return {"status": "ok", "seed": seed, "ate": ate, "frames_posed": 100, "fps": 1.0,
-                "counts": {"LOST": 0, "reinitializations": max((n_seg or 1) - 1, 0)}}
+        return {
+            "status": "ok",
+            "seed": seed,
+            "ate": ate,
+            "frames_posed": 100,
+            "fps": 1.0,
+            "counts": {"LOST": 0, "reinitializations": max((n_seg or 1) - 1, 0)},
+        }
 
-    cell = make_cell("clip", "none", [outcome(0, 0.1, 2), outcome(1, 0.2, 3), outcome(2, 0.3, None)])
+    cell = make_cell(
+        "clip", "none", [outcome(0, 0.1, 2), outcome(1, 0.2, 3), outcome(2, 0.3, None)]
+    )
     assert (cell.segments.lo, cell.segments.median, cell.segments.hi) == (1, 2, 3)
     assert summary_rows([cell])[0]["segments_median"] == 2
     assert "| 1-3 |" in _ate_table([cell], summary_rows([cell]))[-1]

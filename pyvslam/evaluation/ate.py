@@ -119,7 +119,6 @@ class AteResult:
             f"RPE(1 frame) rmse {self.rpe_rmse:.4f} mean {self.rpe_mean:.4f}"
         )
 
-
     def _segments_text(self) -> str:
         n = len(self.segments)
         return "" if n == 0 else f" in {n} segment{'s' if n > 1 else ''} (each aligned, pooled)"

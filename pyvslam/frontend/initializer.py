@@ -289,8 +289,7 @@ def _best_pose(candidates, uv1, uv2, K, inliers, config: InitConfig, model: str,
     n_inliers = int(inliers.sum())
     if good.sum() < config.min_good_share * n_inliers:
         return TwoViewRejection(
-            f"{int(good.sum())} of {n_inliers} inliers triangulate"
-            f" < {config.min_good_share:.0%}",
+            f"{int(good.sum())} of {n_inliers} inliers triangulate < {config.min_good_share:.0%}",
             parallax,
         )
     if n_second > 0.75 * n_best:
