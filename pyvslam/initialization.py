@@ -86,6 +86,8 @@ class MapInitializer:
         if ref is None or frame.index - ref.index > cfg.max_frames_apart:
             self._reference = _Reference(frame.index, frame.timestamp, kps, uv)
             return 0
+        if frame.index - ref.index < cfg.min_frames_apart:  # too short a baseline to try
+            return 0
         pairs = match_brute_force(
             ref.keypoints.descriptors,
             kps.descriptors,
