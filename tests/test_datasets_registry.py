@@ -98,6 +98,7 @@ def test_scan_shared_data(shared_data):
         "KITTI/06",
         "KITTI/07",
         "demo",
+        "TUM/fr1_rpy",
         "TUM/fr2_desk_sparse",
         "TUM/fr3_long_office_household_sparse",
     }
@@ -105,6 +106,7 @@ def test_scan_shared_data(shared_data):
         "KITTI/06": 51,
         "KITTI/07": 160,
         "demo": 100,
+        "TUM/fr1_rpy": 300,
         "TUM/fr2_desk_sparse": 20,
         "TUM/fr3_long_office_household_sparse": 17,
     }
@@ -132,5 +134,5 @@ def test_listing_text(tmp_path):
 def test_cli_datasets(shared_data, capsys):
     assert cli_main(["datasets", "--data-root", str(shared_data)]) == 0
     out = capsys.readouterr().out
-    assert "present (5):" in out and "TUM/fr3_long_office_household_sparse" in out
-    assert "registered but absent: KITTI 20, TUM 47" in out
+    assert "present (6):" in out and "TUM/fr3_long_office_household_sparse" in out
+    assert "registered but absent: KITTI 20, TUM 46" in out  # fr1_rpy is one of the clips
