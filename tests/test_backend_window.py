@@ -99,3 +99,18 @@ def test_build_window_needs_a_fixed_and_a_free_keyframe():
     assert build_window(kfs, np.ones(4, bool), m.xyz, m.generation, K, cfg, 1.2) is None
     assert build_window(kfs, np.zeros(4, bool), m.xyz, m.generation, K, cfg, 1.2) is None
     assert build_window(kfs[:1], np.ones(1, bool), m.xyz, m.generation, K, cfg, 1.2) is None
+
+
+def test_every_second_keyframe_counts_the_keyframes_of_this_map_only():
+    """After a reinitialization the cadence starts again with the new map's own keyframes."""
+    mapper = LocalMapper(K, _config(every_keyframes=2, deferred_s=0.0, helper_process=False))
+    for n_kfs, expect in ((4, 1), (3, 0)):
+        m, kfs, _ = _scene()
+        m.keyframes[n_kfs:] = []  # a map with n_kfs keyframes before the new one
+        newest = kfs[3]
+        before = mapper.windows
+        timings = {"ba": 0.0}
+        mapper.insert_keyframe(
+            m, 9, 9.0, newest.T_world_cam, newest.keypoints, newest.uv, newest.point_ids, timings
+        )
+        assert mapper.windows - before == expect, n_kfs
