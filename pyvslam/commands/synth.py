@@ -21,14 +21,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--preset", default="drive", help=f"one of {', '.join(synth.PRESETS)} (default drive)"
     )
     parser.add_argument(
-        "--frames", type=int, default=None, help=f"frames (default {synth.DEFAULT_FRAMES})"
+        "--frames",
+        type=int,
+        default=None,
+        help=f"frames (default: the preset's whole path; {synth.DEFAULT_FRAMES} for the plain ones)",
     )
     parser.add_argument("--seed", type=int, default=0, help="texture/noise seed (default 0)")
     parser.add_argument(
-        "--width", type=int, default=640, help="image width in pixels (default 640)"
+        "--width", type=int, default=None, help="image width in pixels (default: the preset's)"
     )
     parser.add_argument(
-        "--height", type=int, default=480, help="image height in pixels (default 480)"
+        "--height", type=int, default=None, help="image height in pixels (default: the preset's)"
+    )
+    parser.add_argument(
+        "--effects",
+        default=None,
+        help="imaging effects, comma-separated from "
+        f"{','.join(synth.EFFECTS)}, or none or all (default: the preset's; the hand-held "
+        "presets have all)",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run)
@@ -43,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         progress=not args.no_progress,
+        imaging=synth.parse_effects(args.effects),
     )
     print(out)
     return 0

@@ -1,7 +1,12 @@
-"""The named synthetic sequences: a street drive and a desk sweep, each with and without dense
-foliage-like texture. The ``*_foliage`` variants share the path and the layout of their plain
-twins; only some surfaces change texture (and hedges are added), so a comparison between the
-two isolates the effect of the dense regions.
+"""The named synthetic sequences.
+
+* A street drive and a desk sweep, each with and without dense foliage-like texture. The
+  ``*_foliage`` variants share the path and the layout of their plain twins; only some surfaces
+  change texture (and hedges are added), so a comparison between the two isolates the effect of
+  the dense regions.
+* Hand-held presets in an office, imitating TUM freiburg1 (its camera, lens distortion and
+  motion statistics) with motion blur, a rolling shutter, auto-exposure and sensor noise
+  (:mod:`.imaging`), and loops: a room walked round twice, a car driven round a block.
 """
 
 from __future__ import annotations
@@ -11,17 +16,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...camera import Camera
 from ...errors import ConfigError
 from ...types import Trajectory
-from . import textures as tx
-from . import trajectories
-from .scene import Scene, SceneBuilder
+from . import block, handheld, lens, office, trajectories
+from .imaging import HANDHELD, PLAIN, Imaging
+from .painter import Painter, facade_line, paint_ground, wall_along
+from .scene import Scene
 
 PRESETS: dict[str, str] = {
     "drive": "10 Hz street drive with a 90 degree left turn; photo facades, road, parked boxes; no dense foliage",
     "drive_foliage": "the drive path and street, with hedges and ivy/tile facades of dense repetitive texture",
     "sweep": "30 Hz hand-held sweep over a desk in a room; photo posters, smooth paint, objects",
     "sweep_foliage": "the sweep path and room, with a carpet wall, tiled floor and side wall, and a plant",
+    "room_handheld": "30 Hz hand-held walk round an office like TUM fr1_room (49 s, 0.33 m/s, "
+    "30 deg/s), fr1's distorted camera, blur, rolling shutter, auto-exposure, noise",
+    "rotation_handheld": "30 Hz like TUM fr1_rpy: fast yaw/pitch/roll (50 deg/s) before the "
+    "office's desk wall, 0.09 m/s, 10 s; hand-held imaging",
+    "loop_drive": "10 Hz KITTI-like drive once round a block and 16 m on, over the start again "
+    "(a loop to close); 1241x376",
+    "loop_room": "30 Hz hand-held walk of two laps round the office (32 s), the same walls "
+    "passed twice; hand-held imaging",
 }
 
 DEFAULT_FRAMES = 300
@@ -29,10 +44,49 @@ DEFAULT_FRAMES = 300
 
 @dataclass(frozen=True)
 class Preset:
+    """A named sequence.
+
+    Attributes:
+        path: frames -> the ground truth at the frame times.
+        scene: (seed, path, photos, detail) -> the scene.
+        motion: times (N,) seconds after the start -> T_world_cam (N, 4, 4): the continuous
+            path that blur and a rolling shutter sample; None for the presets without effects.
+        frames: the default number of frames; size: the default (width, height).
+        camera: (width, height, distortion scale) -> the camera.
+        imaging: the default imaging effects.
+    """
+
     name: str
     fps: float
     path: Callable[[int], Trajectory]
-    scene: Callable[[int, Trajectory, list[np.ndarray], float], Scene]  # seed, path, photos, detail
+    scene: Callable[[int, Trajectory, list[np.ndarray], float], Scene]
+    motion: Callable[[np.ndarray], np.ndarray] | None = None
+    frames: int = DEFAULT_FRAMES
+    size: tuple[int, int] = (640, 480)
+    camera: Callable[[int, int, float], Camera] | None = None
+    imaging: Imaging = PLAIN
+
+
+def pinhole_camera(width: int = 640, height: int = 480) -> Camera:
+    """The synthetic pinhole camera: 525 px focal length at 640 px width (about 63 deg wide)."""
+    if width < 16 or height < 16:
+        raise ConfigError(f"synth image size must be at least 16x16 pixels, got {width}x{height}")
+    focal = 525.0 * width / 640.0
+    return Camera(width, height, focal, focal, (width - 1) / 2.0, (height - 1) / 2.0)
+
+
+def _sampled(motion: Callable[[np.ndarray], np.ndarray], fps: float):
+    """frames -> Trajectory of ``motion`` at the frame times (the timestamps of the frames)."""
+
+    def path(frames: int) -> Trajectory:
+        t = np.arange(frames) / fps
+        return Trajectory(trajectories.START_TIME_S + t, motion(t))
+
+    return path
+
+
+def _continuous(name: str, motion, fps: float, seconds: float, scene, **kwargs) -> Preset:
+    return Preset(name, fps, _sampled(motion, fps), scene, motion, round(seconds * fps), **kwargs)
 
 
 def get_preset(name: str) -> Preset:
@@ -56,120 +110,46 @@ def get_preset(name: str) -> Preset:
         "sweep_foliage": Preset(
             "sweep_foliage", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, True)
         ),
+        "room_handheld": _continuous(
+            "room_handheld",
+            handheld.room_walk,
+            30.0,
+            handheld.ROOM_S,
+            office.office,
+            camera=lens.fr1_camera,
+            imaging=HANDHELD,
+        ),
+        "rotation_handheld": _continuous(
+            "rotation_handheld",
+            handheld.rotation_look,
+            30.0,
+            handheld.ROTATION_S,
+            office.office,
+            camera=lens.fr1_camera,
+            imaging=HANDHELD,
+        ),
+        "loop_room": _continuous(
+            "loop_room",
+            handheld.loop_walk,
+            30.0,
+            handheld.LOOP_ROOM_S,
+            office.office,
+            camera=lens.fr1_camera,
+            imaging=HANDHELD,
+        ),
+        "loop_drive": _continuous(
+            "loop_drive",
+            block.loop_drive,
+            block.FPS,
+            block.DURATION_S,
+            block.block,
+            size=(block.KITTI[4], block.KITTI[5]),
+            camera=block.kitti_camera,
+        ),
     }
     if name not in builders:
         raise ConfigError(f"unknown synth preset {name!r}; allowed: {', '.join(PRESETS)}")
     return builders[name]
-
-
-class _Painter:
-    """Adds rectangles whose textures come from their own seeded generator.
-
-    Each surface draws its texture from ``default_rng([seed, key])`` with a fixed ``key``, so
-    a surface looks the same in a preset and in its foliage twin unless its texture is swapped.
-    ``detail`` scales every texture's resolution (1 for 640-pixel-wide images; smaller images
-    need fewer texels), leaving the geometry as it is.
-    """
-
-    def __init__(self, seed: int, photos: list[np.ndarray], detail: float = 1.0) -> None:
-        self.builder = SceneBuilder()
-        self.seed = seed
-        self.photos = photos
-        self.detail = detail
-
-    def rng(self, key: int) -> np.random.Generator:
-        return np.random.default_rng([self.seed, key])
-
-    def rect(self, key: int, kind: str, corner, edge_u, edge_v, tpm: float) -> None:
-        """Add a rectangle with a texture of ``kind`` sized to cover it once at ``tpm``."""
-        size = (float(np.linalg.norm(edge_u)), float(np.linalg.norm(edge_v)))
-        tpm *= self.detail
-        shape = (max(8, int(np.ceil(size[1] * tpm))), max(8, int(np.ceil(size[0] * tpm))))
-        image, dense = self.make(kind, self.rng(key), shape)
-        index = self.builder.texture(image)
-        self.builder.rect(corner, edge_u, edge_v, index, tpm, dense)
-
-    def make(
-        self, kind: str, rng: np.random.Generator, shape: tuple[int, int]
-    ) -> tuple[np.ndarray, bool]:
-        """A texture image of ``kind`` and whether it is dense/repetitive."""
-        makers = {
-            "collage": (lambda: tx.collage(self.photos, rng, shape), False),
-            "blocks": (lambda: tx.blocks(rng, shape), False),
-            "paint": (lambda: tx.smooth_paint(rng, shape), False),
-            "asphalt": (lambda: tx.asphalt(rng, shape), False),
-            "foliage": (lambda: tx.foliage(rng, shape), True),
-            "tiles": (lambda: tx.checker_tiles(rng, shape), True),
-            "carpet": (lambda: tx.carpet(rng, shape), True),
-        }
-        make, dense = makers[kind]
-        return make(), dense
-
-    def box(self, key: int, kind: str, centre, size, tpm: float, yaw: float = 0.0) -> None:
-        """A box standing on its base: four sides and a top (``centre`` is the base centre)."""
-        sx, sy, sz = size
-        R = trajectories.rotation_y(yaw)
-        c = np.asarray(centre, np.float64)
-        ex, ez = R @ np.array([sx, 0, 0]), R @ np.array([0, 0, sz])
-        down = np.array([0.0, sy, 0.0])
-        top = c - down - ex / 2 - ez / 2  # corner on top of the box
-        self.rect(key, kind, top, ex, down, tpm)
-        self.rect(key + 1, kind, top + ez, ex, down, tpm)
-        self.rect(key + 2, kind, top, ez, down, tpm)
-        self.rect(key + 3, kind, top + ex, ez, down, tpm)
-        self.rect(key + 4, kind, top, ex, ez, tpm)
-
-
-def _wall_along(
-    p: _Painter, key: int, start, end, ground_y: float, height: float, kind: str, tpm: float
-) -> None:
-    """A vertical wall standing on ``ground_y`` from ``start`` to ``end`` ((x, z) points)."""
-    a = np.array([start[0], ground_y - height, start[1]])
-    u = np.array([end[0] - start[0], 0.0, end[1] - start[1]])
-    p.rect(key, kind, a, u, np.array([0.0, height, 0.0]), tpm)
-
-
-def _facade_line(
-    p: _Painter, key: int, start, direction, length: float, away, foliage: bool
-) -> None:
-    """Building fronts along a street side, in segments of random length, height and setback.
-
-    Args:
-        start: (x, z) of the street-side line's start; ``direction`` (x, z) unit along it;
-            ``away`` (x, z) unit pointing from the street into the buildings.
-        foliage: whether some fronts become ivy/tiles and hedges line the pavement.
-    """
-    rng = p.rng(key)
-    ground = trajectories.DRIVE["camera_height_m"]
-    start, direction, away = (np.asarray(v, np.float64) for v in (start, direction, away))
-    done, last_setback, i = 0.0, 0.0, 0
-    while done < length:
-        seg = min(float(rng.uniform(8.0, 18.0)), length - done)
-        setback = float(rng.choice([0.0, 0.8, 1.6]))
-        height = float(rng.uniform(8.0, 14.0))
-        dense_front, leafy, hedge = rng.uniform(size=3)  # drawn always: same layout in both twins
-        kind = "collage"
-        if foliage and dense_front < 0.6:
-            kind = "foliage" if leafy < 0.7 else "tiles"
-        a = start + direction * done + away * setback
-        b = a + direction * seg
-        _wall_along(p, key + 10 * i + 1, a, b, ground, height, kind, 50.0)
-        if setback != last_setback and i > 0:  # the side wall between two setbacks
-            c = start + direction * done + away * last_setback
-            _wall_along(p, key + 10 * i + 2, c, a, ground, height, "blocks", 50.0)
-        if foliage and hedge < 0.8:
-            hedge_a = start + direction * (done + 0.5) - away * 0.6
-            _wall_along(
-                p,
-                key + 10 * i + 3,
-                hedge_a,
-                hedge_a + direction * (seg - 1.0),
-                ground,
-                2.0,
-                "foliage",
-                50.0,
-            )
-        done, last_setback, i = done + seg, setback, i + 1
 
 
 def street(
@@ -177,19 +157,19 @@ def street(
 ) -> Scene:
     """The drive's street: road, facades on both sides of both legs, an end wall, parked boxes."""
     d = trajectories.DRIVE
-    p = _Painter(seed, photos, detail)
+    p = Painter(seed, photos, detail)
     half = 7.0  # metres from the road centre to the building line
     cross_z = d["straight_m"] + d["turn_radius_m"]  # z of the second leg's centre line
     leg2 = (
         max(0.0, path.positions[:, 0].min() * -1.0) + 40.0
     )  # how far the second leg reaches (x < 0)
     ground = d["camera_height_m"]
-    _ground(p, ground, x_range=(-leg2 - 20.0, 25.0), z_range=(-20.0, cross_z + 25.0))
-    _facade_line(p, 1000, (half, -5.0), (0, 1), cross_z + half + 5.0, (1, 0), foliage)
-    _facade_line(p, 2000, (-half, -5.0), (0, 1), cross_z - half + 5.0, (-1, 0), foliage)
-    _facade_line(p, 3000, (half, cross_z + half), (-1, 0), half + leg2, (0, 1), foliage)
-    _facade_line(p, 4000, (-half, cross_z - half), (-1, 0), leg2 - half, (0, -1), foliage)
-    _wall_along(
+    paint_ground(p, ground, x_range=(-leg2 - 20.0, 25.0), z_range=(-20.0, cross_z + 25.0))
+    facade_line(p, 1000, (half, -5.0), (0, 1), cross_z + half + 5.0, (1, 0), foliage)
+    facade_line(p, 2000, (-half, -5.0), (0, 1), cross_z - half + 5.0, (-1, 0), foliage)
+    facade_line(p, 3000, (half, cross_z + half), (-1, 0), half + leg2, (0, 1), foliage)
+    facade_line(p, 4000, (-half, cross_z - half), (-1, 0), leg2 - half, (0, -1), foliage)
+    wall_along(
         p,
         5000,
         (-leg2, cross_z - half - 2),
@@ -199,7 +179,7 @@ def street(
         "collage",
         30.0,
     )
-    _wall_along(p, 5001, (-half - 2, -30.0), (half + 2, -30.0), ground, 12.0, "collage", 20.0)
+    wall_along(p, 5001, (-half - 2, -30.0), (half + 2, -30.0), ground, 12.0, "collage", 20.0)
     rng = p.rng(6000)
     for i in range(14):  # parked boxes by the kerb, at random places along both legs
         arc = float(rng.uniform(5.0, d["straight_m"] + leg2 - 20.0))
@@ -211,26 +191,11 @@ def street(
     return p.builder.build()
 
 
-def _ground(p: _Painter, ground_y: float, x_range, z_range) -> None:
-    """The road: one large repeating asphalt texture (its period, 34 m, exceeds any view of it)."""
-    rng = p.rng(7)
-    side = 2 ** int(
-        np.clip(np.round(np.log2(2048 * p.detail)), 6, 11)
-    )  # a power of 2 tiles cleanly
-    image = tx.asphalt(rng, (side, side))
-    index = p.builder.texture(image, wrap=True)
-    x0, x1 = x_range
-    z0, z1 = z_range
-    p.builder.rect(
-        (x0, ground_y, z0), (x1 - x0, 0, 0), (0, 0, z1 - z0), index, 60.0 * side / 2048, False
-    )
-
-
 def room(
     seed: int, path: Trajectory, photos: list[np.ndarray], detail: float, foliage: bool
 ) -> Scene:
     """A 5 m x 4.7 m x 2.6 m room with a desk and objects, seen by the sweep."""
-    p = _Painter(seed, photos, detail)
+    p = Painter(seed, photos, detail)
     floor, ceiling = 1.25, -1.35  # world y of the floor and the ceiling (camera at y = 0)
     x0, x1, z0, z1 = -2.5, 2.5, -1.5, 3.2
     height = floor - ceiling

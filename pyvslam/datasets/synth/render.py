@@ -7,7 +7,10 @@ the mip level: distant or grazing textures are pre-filtered instead of aliased. 
 boundary between two surfaces are supersampled (4 rays), so silhouettes do not crawl either.
 
 All geometry is done in the camera frame, where the ray of pixel (u, v) is
-d = ((u - cx) / fx, (v - cy) / fy, 1) and the hit at ray parameter lam has depth z = lam.
+d = ((u - cx) / fx, (v - cy) / fy, 1) and the hit at ray parameter lam has depth z = lam. With a
+distorted camera the ray of (u, v) is the undistorted one (:mod:`.lens`), so the image comes out
+distorted. A rolling shutter is one pose per image row: the planes are brought into each row's
+camera frame and every row intersects its own.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import cv2
 import numpy as np
 
 from ...camera import Camera
+from . import lens
 from .scene import Scene
 
 NEAR_M = 0.05  # hits closer than this are ignored (the camera is never inside a wall)
@@ -52,7 +56,7 @@ class _Hits:
 
 
 class Renderer:
-    """Renders one scene through one camera from any pose."""
+    """Renders one scene through one camera from any pose (or one pose per image row)."""
 
     def __init__(self, scene: Scene, camera: Camera) -> None:
         self.scene = scene
@@ -60,11 +64,25 @@ class Renderer:
         self.world = scene.plane_arrays()
         v, u = np.mgrid[0 : camera.height, 0 : camera.width]
         self._rays = self._ray_dirs(np.stack([u.ravel(), v.ravel()], axis=1))
+        if camera.is_distorted:  # (H, W) ray coordinates, and their range per column and row
+            self._xs = self._rays[:, 0].reshape(camera.height, camera.width)
+            self._ys = self._rays[:, 1].reshape(camera.height, camera.width)
+            self._col_range = (self._xs.min(axis=0), self._xs.max(axis=0))
+            self._row_range = (self._ys.min(axis=1), self._ys.max(axis=1))
+        else:  # separable: (1, W) and (H, 1)
+            self._xs = ((np.arange(camera.width) - camera.cx) / camera.fx).astype(np.float32)[None]
+            self._ys = ((np.arange(camera.height) - camera.cy) / camera.fy).astype(np.float32)[
+                :, None
+            ]
 
     def render(self, T_world_cam: np.ndarray) -> View:
-        """Render the view from ``T_world_cam`` ((4, 4) camera-to-world, metres)."""
+        """Render the view from ``T_world_cam``: (4, 4) camera-to-world (metres), or (H, 4, 4)
+        for a rolling shutter, where image row r is seen from pose r."""
         h, w = self.camera.height, self.camera.width
-        local = self._planes_in_camera(T_world_cam)
+        poses = np.asarray(T_world_cam, np.float64).reshape(-1, 4, 4)
+        if len(poses) not in (1, h):
+            raise ValueError(f"render needs 1 or {h} (one per row) poses, got {len(poses)}")
+        local = self._planes_in_camera(poses)
         hits = self._zbuffer(local)
         image = self._shade(local, hits, self._rays)
         plane = hits.plane.reshape(h, w)
@@ -74,7 +92,8 @@ class Renderer:
             subpixels = (centres[None, :, :] + SUBSAMPLES[:, None, :]).reshape(-1, 2)
             rays = self._ray_dirs(subpixels)
             candidates = np.tile(_neighbour_planes(plane, rows, cols), (len(SUBSAMPLES), 1))
-            values = self._shade(local, _intersect(local, rays, candidates), rays)
+            ray_rows = np.tile(rows if len(poses) > 1 else np.zeros_like(rows), len(SUBSAMPLES))
+            values = self._shade(local, _intersect(local, rays, candidates, ray_rows), rays)
             image[rows * w + cols] = values.reshape(len(SUBSAMPLES), -1).mean(axis=0)
         return View(
             image.reshape(h, w), plane.astype(np.int32), hits.depth.reshape(h, w).astype(np.float32)
@@ -83,19 +102,52 @@ class Renderer:
     def _ray_dirs(self, pixels: np.ndarray) -> np.ndarray:
         """(M, 2) pixel coordinates -> (M, 3) float32 camera-frame rays with z = 1."""
         cam = self.camera
+        if cam.is_distorted:
+            if hasattr(self, "_xs"):  # sub-pixels: interpolate the exact rays of the pixels
+                return _interpolate_rays(self._xs, self._ys, pixels)
+            return lens.pixel_rays(cam, pixels)
         x = (pixels[:, 0] - cam.cx) / cam.fx
         y = (pixels[:, 1] - cam.cy) / cam.fy
         return np.stack([x, y, np.ones_like(x)], axis=1).astype(np.float32)
 
-    def _planes_in_camera(self, T_world_cam: np.ndarray) -> dict[str, np.ndarray]:
-        """Plane geometry in the camera frame: unit axes (P, 3) and corner offsets (P,)."""
+    def _planes_in_camera(self, poses: np.ndarray) -> dict[str, np.ndarray]:
+        """Plane geometry in the camera frame of each of the L poses: (L, P, ...) arrays."""
+        if len(poses) == 1:
+            local = {k: a[None] for k, a in self._planes_in_one(poses[0]).items()}
+        else:
+            local = self._planes_in_many(poses)
+        local["size"] = self.world["size"]
+        return local
+
+    def _planes_in_many(self, poses: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`_planes_in_one` for (L, 4, 4) poses at once."""
+        R, centre = poses[:, :3, :3], poses[:, :3, 3]
+        corner = self.world["corner"][None] @ R - (centre[:, None, :] @ R)  # (L, P, 3)
+        local = {k: self.world[k][None] @ R for k in ("u", "v", "n")}
+        local["corner"] = corner
+        for k in ("u", "v", "n"):
+            local[f"k{k}"] = np.einsum("lpk,lpk->lp", corner, local[k])
+        cam = self.camera
+        tpm = np.broadcast_to(self.world["tpm"], corner.shape[:2])
+        local["steps"] = np.stack(
+            [
+                local[k][..., axis] / focal
+                for axis, focal in ((0, cam.fx), (1, cam.fy))
+                for k in ("n", "u", "v")
+            ]
+            + [tpm],
+            axis=-1,
+        )
+        return {k: a.astype(np.float32) for k, a in local.items()}
+
+    def _planes_in_one(self, T_world_cam: np.ndarray) -> dict[str, np.ndarray]:
+        """Plane geometry in one camera frame: unit axes (P, 3) and corner offsets (P,)."""
         R, centre = T_world_cam[:3, :3], T_world_cam[:3, 3]
         corner = (self.world["corner"] - centre) @ R  # R^T (corner - C), row-wise
         local = {k: self.world[k] @ R for k in ("u", "v", "n")}
         local["corner"] = corner
         for k in ("u", "v", "n"):  # the ray-independent parts of the hit equations
             local[f"k{k}"] = np.einsum("pk,pk->p", corner, local[k])
-        local["size"] = self.world["size"]
         cam = self.camera
         # per plane: the x and y components of n, u, v over the focal length, and texels/m
         local["steps"] = np.stack(
@@ -107,7 +159,7 @@ class Renderer:
             + [self.world["tpm"]],
             axis=1,
         )
-        return {k: a.astype(np.float32) if k != "size" else a for k, a in local.items()}
+        return {k: a.astype(np.float32) for k, a in local.items()}
 
     def _zbuffer(self, local: dict[str, np.ndarray]) -> _Hits:
         """Nearest hit of every pixel-centre ray, rectangle by rectangle over its bounding box."""
@@ -116,20 +168,23 @@ class Renderer:
         depth = np.full(shape, np.inf, np.float32)
         plane = np.full(shape, -1, np.int64)
         buffers = [np.zeros(shape, np.float32) for _ in range(3)]  # s, t, footprint
-        xs = ((np.arange(cam.width) - cam.cx) / cam.fx).astype(np.float32)
-        ys = ((np.arange(cam.height) - cam.cy) / cam.fy).astype(np.float32)
+        per_row = len(local["n"]) > 1
         for p, box in self._boxes(local):
             rows, cols = slice(box[1], box[3]), slice(box[0], box[2])
-            x, y = xs[None, cols], ys[rows, None]
+            x = self._xs[rows if self._xs.shape[0] > 1 else slice(None), cols]
+            y = self._ys[rows, cols if self._ys.shape[1] > 1 else slice(None)]
+            pose_rows = rows if per_row else slice(0, 1)  # (rows, 1) coefficients or (1, 1)
             # ray . axis for the rays d = (x, y, 1) of the box, for the normal and both edges
             nd, ud, vd = (
-                x * a[0] + y * a[1] + a[2] for a in (local["n"][p], local["u"][p], local["v"][p])
+                x * a[:, 0:1] + y * a[:, 1:2] + a[:, 2:3]
+                for a in (local[k][pose_rows, p] for k in ("n", "u", "v"))
             )
+            kn, ku, kv = (local[k][pose_rows, p][:, None] for k in ("kn", "ku", "kv"))
             with np.errstate(divide="ignore", invalid="ignore"):
-                lam = local["kn"][p] / nd
-                sp = lam * ud - local["ku"][p]
-                tp = lam * vd - local["kv"][p]
-                footprint = _footprint(local["steps"][p], lam, nd, ud, vd)
+                lam = kn / nd
+                sp = lam * ud - ku
+                tp = lam * vd - kv
+                footprint = _footprint(local["steps"][pose_rows, p][:, None, :], lam, nd, ud, vd)
                 width, height = local["size"][p]
                 win = (lam > NEAR_M) & (lam < depth[rows, cols]) & (sp >= 0) & (sp <= width)
                 win &= (tp >= 0) & (tp <= height)
@@ -140,24 +195,58 @@ class Renderer:
         return _Hits(plane.ravel(), depth.ravel(), *(b.ravel() for b in buffers))
 
     def _boxes(self, local: dict[str, np.ndarray]) -> list[tuple[int, tuple[int, int, int, int]]]:
-        """(plane, pixel box x0, y0, x1, y1 with exclusive ends) of every rectangle in view."""
-        cam = self.camera
-        edge_u = local["u"] * local["size"][:, :1]
-        edge_v = local["v"] * local["size"][:, 1:]
-        c = local["corner"].astype(np.float64)
+        """(plane, pixel box x0, y0, x1, y1 with exclusive ends) of every rectangle in view.
+
+        With one pose per row, the box covers the rectangle as seen from five of the row poses
+        (first, last and between): over a readout of tens of milliseconds the motion is smooth.
+        """
+        n_poses = len(local["n"])
+        picks = np.unique(np.round(np.linspace(0, n_poses - 1, min(n_poses, 5))).astype(int))
+        merged: dict[int, tuple[int, int, int, int]] = {}
+        for i in picks:
+            for p, box in self._boxes_one(local, int(i)):
+                old = merged.get(p, box)
+                merged[p] = (
+                    min(old[0], box[0]),
+                    min(old[1], box[1]),
+                    max(old[2], box[2]),
+                    max(old[3], box[3]),
+                )
+        return sorted(merged.items())
+
+    def _boxes_one(self, local: dict[str, np.ndarray], i: int):
+        """The boxes of :meth:`_boxes` for the pose ``i``."""
+        edge_u = local["u"][i] * local["size"][:, :1]
+        edge_v = local["v"][i] * local["size"][:, 1:]
+        c = local["corner"][i].astype(np.float64)
         quads = np.stack([c, c + edge_u, c + edge_u + edge_v, c + edge_v], axis=1)  # (P, 4, 3)
         z = quads[:, :, 2]
         boxes = []
         for p in np.nonzero((z >= NEAR_M).any(axis=1))[0]:
             poly = quads[p] if (z[p] >= NEAR_M).all() else _clip_near(quads[p])
-            u = cam.fx * poly[:, 0] / poly[:, 2] + cam.cx
-            v = cam.fy * poly[:, 1] / poly[:, 2] + cam.cy
-            x0, y0 = max(int(np.floor(u.min())) - 1, 0), max(int(np.floor(v.min())) - 1, 0)
-            x1 = min(int(np.ceil(u.max())) + 2, cam.width)
-            y1 = min(int(np.ceil(v.max())) + 2, cam.height)
-            if x0 < x1 and y0 < y1:
-                boxes.append((int(p), (x0, y0, x1, y1)))
+            box = self._pixel_box(poly)
+            if box is not None:
+                boxes.append((int(p), box))
         return boxes
+
+    def _pixel_box(self, poly: np.ndarray) -> tuple[int, int, int, int] | None:
+        """Pixel box (x0, y0, x1, y1), exclusive ends, of the camera-frame polygon (K, 3)."""
+        cam = self.camera
+        if cam.is_distorted:  # the columns/rows whose rays can reach the polygon's ray range
+            x, y = poly[:, 0] / poly[:, 2], poly[:, 1] / poly[:, 2]
+            cols = np.nonzero((self._col_range[1] >= x.min()) & (self._col_range[0] <= x.max()))[0]
+            rows = np.nonzero((self._row_range[1] >= y.min()) & (self._row_range[0] <= y.max()))[0]
+            if not len(cols) or not len(rows):
+                return None
+            x0, y0 = max(int(cols[0]) - 1, 0), max(int(rows[0]) - 1, 0)
+            x1, y1 = min(int(cols[-1]) + 2, cam.width), min(int(rows[-1]) + 2, cam.height)
+            return x0, y0, x1, y1
+        u = cam.fx * poly[:, 0] / poly[:, 2] + cam.cx
+        v = cam.fy * poly[:, 1] / poly[:, 2] + cam.cy
+        x0, y0 = max(int(np.floor(u.min())) - 1, 0), max(int(np.floor(v.min())) - 1, 0)
+        x1 = min(int(np.ceil(u.max())) + 2, cam.width)
+        y1 = min(int(np.ceil(v.max())) + 2, cam.height)
+        return (x0, y0, x1, y1) if x0 < x1 and y0 < y1 else None
 
     def _shade(self, local: dict[str, np.ndarray], hits: _Hits, rays: np.ndarray) -> np.ndarray:
         """Grey values of ``hits`` of ``rays`` ((M, 3)); sky where nothing was hit."""
@@ -205,21 +294,26 @@ def _footprint(steps, lam, nd, ud, vd):
 
     The hit is P = lam d; a step of one pixel along image x moves it by lam (a - (n.a / n.d) d)
     with a = (1/fx, 0, 0) (and a = (0, 1/fy, 0) along y), n the plane normal. ``steps`` holds
-    (n_x, u_x, v_x)/fx, (n_y, u_y, v_y)/fy and texels per metre, as (7,) or (M, 7).
+    (n_x, u_x, v_x)/fx, (n_y, u_y, v_y)/fy and texels per metre, as (..., 7) broadcasting with
+    ``lam``. (With lens distortion the true step differs by a few per cent: it only picks the
+    mip level.)
     """
     steps = np.asarray(steps)
     longest = None
-    for n_a, u_a, v_a in (steps[..., 0:3].T, steps[..., 3:6].T):
+    for n_a, u_a, v_a in (np.moveaxis(steps[..., 0:3], -1, 0), np.moveaxis(steps[..., 3:6], -1, 0)):
         ratio = n_a / nd
         ds = u_a - ratio * ud
         dt = v_a - ratio * vd
         step = ds * ds + dt * dt
         longest = step if longest is None else np.maximum(longest, step)
-    return lam * np.sqrt(longest) * steps[..., 6].T
+    return lam * np.sqrt(longest) * steps[..., 6]
 
 
-def _intersect(local, rays: np.ndarray, candidates: np.ndarray) -> _Hits:
-    """Nearest hit of each ray (M, 3) among its own candidate planes (M, K), -1 = none."""
+def _intersect(local, rays: np.ndarray, candidates: np.ndarray, ray_rows: np.ndarray) -> _Hits:
+    """Nearest hit of each ray (M, 3) among its own candidate planes (M, K), -1 = none.
+
+    ``ray_rows`` (M,) picks each ray's pose in ``local`` (all 0 for a single pose).
+    """
     m = len(rays)
     best = _Hits(
         np.full(m, -1, np.int64),
@@ -227,12 +321,12 @@ def _intersect(local, rays: np.ndarray, candidates: np.ndarray) -> _Hits:
     )
     for p in _distinct(candidates).T:
         q = np.maximum(p, 0)
-        nd, ud, vd = (np.einsum("mk,mk->m", rays, local[k][q]) for k in ("n", "u", "v"))
+        nd, ud, vd = (np.einsum("mk,mk->m", rays, local[k][ray_rows, q]) for k in ("n", "u", "v"))
         with np.errstate(divide="ignore", invalid="ignore"):
-            lam = local["kn"][q] / nd
-            s = lam * ud - local["ku"][q]
-            t = lam * vd - local["kv"][q]
-            footprint = _footprint(local["steps"][q], lam, nd, ud, vd)
+            lam = local["kn"][ray_rows, q] / nd
+            s = lam * ud - local["ku"][ray_rows, q]
+            t = lam * vd - local["kv"][ray_rows, q]
+            footprint = _footprint(local["steps"][ray_rows, q], lam, nd, ud, vd)
         size = local["size"][q]
         win = (p >= 0) & (lam > NEAR_M) & (lam < best.depth) & (s >= 0) & (s <= size[:, 0])
         win &= (t >= 0) & (t <= size[:, 1])
@@ -250,6 +344,21 @@ def _distinct(candidates: np.ndarray) -> np.ndarray:
     c = -np.sort(-c, axis=1)  # valid indices first
     keep = (c >= 0).any(axis=0)
     return c[:, keep]
+
+
+def _interpolate_rays(xs: np.ndarray, ys: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """(M, 3) float32 rays at (M, 2) sub-pixel positions, bilinear in the (H, W) ray grids
+    (linear extrapolation past the border)."""
+    h, w = xs.shape
+    col = np.clip(np.floor(pixels[:, 0]).astype(np.int64), 0, w - 2)
+    row = np.clip(np.floor(pixels[:, 1]).astype(np.int64), 0, h - 2)
+    fu, fv = pixels[:, 0] - col, pixels[:, 1] - row
+    out = [np.ones(len(pixels))]
+    for grid in (ys, xs):
+        top = grid[row, col] * (1 - fu) + grid[row, col + 1] * fu
+        bottom = grid[row + 1, col] * (1 - fu) + grid[row + 1, col + 1] * fu
+        out.insert(0, top * (1 - fv) + bottom * fv)
+    return np.stack(out, axis=1).astype(np.float32)
 
 
 def _clip_near(quad: np.ndarray) -> np.ndarray:

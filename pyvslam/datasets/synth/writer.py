@@ -6,6 +6,7 @@ place only when every file is written, so a half-done render never looks complet
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -23,31 +24,44 @@ from ...errors import ConfigError, OutputError
 from ...io import write_tum
 from ...types import Trajectory
 from . import textures
-from .presets import DEFAULT_FRAMES, get_preset
+from .imaging import Imaging, expose, gain_at, sensor
+from .presets import PRESETS, Preset, get_preset, pinhole_camera
 from .render import Renderer
 from .scene import Scene
 
 log = logging.getLogger(__name__)
 
 MARKER = "synth.json"  # a folder holding this file is a synth output and may be replaced
-NOISE_SIGMA = 1.5  # grey levels of Gaussian sensor noise
 FORMAT_VERSION = 1
 
 
-def camera_for(width: int = 640, height: int = 480) -> Camera:
-    """The synthetic pinhole camera: 525 px focal length at 640 px width (about 63 deg wide)."""
-    if width < 16 or height < 16:
-        raise ConfigError(f"synth image size must be at least 16x16 pixels, got {width}x{height}")
-    focal = 525.0 * width / 640.0
-    return Camera(width, height, focal, focal, (width - 1) / 2.0, (height - 1) / 2.0)
+def camera_for(
+    width: int | None = None,
+    height: int | None = None,
+    preset: str = "drive",
+    imaging: Imaging | None = None,
+) -> Camera:
+    """The camera of ``preset`` at ``width`` x ``height`` (default: the preset's size).
+
+    The plain presets use a pinhole of 525 px focal length at 640 px width (about 63 deg wide);
+    the hand-held ones freiburg1's camera, distorted unless ``imaging`` turns distortion off.
+    """
+    spec = get_preset(preset)
+    width = spec.size[0] if width is None else width
+    height = spec.size[1] if height is None else height
+    if spec.camera is None:
+        return pinhole_camera(width, height)
+    imaging = spec.imaging if imaging is None else imaging
+    return spec.camera(width, height, imaging.distortion)
 
 
 def trajectory_for(preset: str, frames: int | None = None) -> Trajectory:
     """The exact ground-truth path of ``preset``: (frames,) timestamps and T_world_cam."""
-    frames = DEFAULT_FRAMES if frames is None else frames
+    spec = get_preset(preset)
+    frames = spec.frames if frames is None else frames
     if int(frames) != frames or frames < 2:
         raise ConfigError(f"synth needs at least 2 frames (a whole number), got {frames}")
-    return get_preset(preset).path(int(frames))
+    return spec.path(int(frames))
 
 
 def scene_for(preset: str, seed: int = 0, frames: int | None = None, width: int = 640) -> Scene:
@@ -67,9 +81,10 @@ def render(
     preset: str = "drive",
     frames: int | None = None,
     seed: int = 0,
-    width: int = 640,
-    height: int = 480,
+    width: int | None = None,
+    height: int | None = None,
     progress: bool = False,
+    imaging: Imaging | None = None,
 ) -> Path:
     """Render ``preset`` into the folder ``out`` in the TUM layout; returns the folder.
 
@@ -77,37 +92,60 @@ def render(
         out: destination folder; it must be missing, empty, or an earlier synth output
             (which is replaced).
         preset: one of :data:`PRESETS`.
-        frames: number of frames (default 300).
+        frames: number of frames (default: the preset's, 300 for the plain presets).
         seed: picks the textures, the noise and the lighting; the path is the preset's own.
-        width, height: image size in pixels.
+        width, height: image size in pixels (default: the preset's, mostly 640x480).
         progress: show a progress bar on stderr.
+        imaging: blur, rolling shutter, gain, noise and distortion (default: the preset's);
+            only the presets with a continuous path (:attr:`Preset.motion`) take blur or a
+            rolling shutter.
 
     Raises:
-        ConfigError: unknown preset or impossible size/frame count.
+        ConfigError: unknown preset, impossible size/frame count, or effects the preset
+            cannot render.
         OutputError: ``out`` is a file or a non-empty folder that is not a synth output.
     """
     out = Path(out)
     spec = get_preset(preset)
-    camera = camera_for(width, height)
+    imaging = spec.imaging if imaging is None else imaging
+    _check_imaging(spec, imaging)
+    camera = camera_for(width, height, preset, imaging)
     path = trajectory_for(preset, frames)
     _check_destination(out)
     started = time.perf_counter()
     photos = textures.load_photos()
-    scene = spec.scene(seed, path, photos, min(1.0, width / 640.0))
+    scene = spec.scene(seed, path, photos, min(1.0, camera.width / 640.0))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
-        _write_frames(tmp, Renderer(scene, camera), path, seed, progress, preset)
-        _write_metadata(tmp, camera, path, spec.fps, preset, seed, bool(photos))
+        _write_frames(tmp, Renderer(scene, camera), path, seed, progress, spec, imaging)
+        _write_metadata(tmp, camera, path, spec, seed, bool(photos), imaging)
         _move_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     seconds = time.perf_counter() - started
     log.info(
-        "synth %s: %d frames %dx%d in %.1f s -> %s", preset, len(path), width, height, seconds, out
+        "synth %s: %d frames %dx%d in %.1f s -> %s",
+        preset,
+        len(path),
+        camera.width,
+        camera.height,
+        seconds,
+        out,
     )
     return out
+
+
+def _check_imaging(spec: Preset, imaging: Imaging) -> None:
+    if spec.motion is None and (imaging.exposure_s > 0 or imaging.readout_s > 0):
+        movers = [n for n in PRESETS if get_preset(n).motion is not None]
+        raise ConfigError(
+            f"synth preset {spec.name!r} has no continuous path for motion blur or a rolling "
+            f"shutter; use one of {', '.join(movers)}"
+        )
+    if spec.camera is None and imaging.distortion > 0:
+        raise ConfigError(f"synth preset {spec.name!r} has a pinhole camera: no lens distortion")
 
 
 def _check_destination(out: Path) -> None:
@@ -121,18 +159,27 @@ def _check_destination(out: Path) -> None:
 
 
 def _write_frames(
-    folder: Path, renderer: Renderer, path: Trajectory, seed: int, progress: bool, name: str
+    folder: Path,
+    renderer: Renderer,
+    path: Trajectory,
+    seed: int,
+    progress: bool,
+    spec: Preset,
+    imaging: Imaging,
 ) -> None:
     (folder / "rgb").mkdir()
     (folder / "mask").mkdir()
     dense = np.array([p.dense for p in renderer.scene.planes] + [False])  # index -1: sky
     shading = _vignette(renderer.camera)
-    phase = float(np.random.default_rng([seed, 99]).uniform(0, 2 * np.pi))
-    for i in tqdm(range(len(path)), desc=f"synth {name}", disable=not progress, unit="frame"):
-        view = renderer.render(path.T_world_cam[i])
-        gain = 1.0 + 0.04 * np.sin(2 * np.pi * i / 150.0 + phase)  # slow exposure drift
-        noise = np.random.default_rng([seed, 100, i]).normal(0.0, NOISE_SIGMA, view.image.shape)
-        image = np.clip(np.rint(view.image * shading * gain + noise), 0, 255).astype(np.uint8)
+    bar = tqdm(range(len(path)), desc=f"synth {spec.name}", disable=not progress, unit="frame")
+    for i in bar:
+        t = i / spec.fps
+        if spec.motion is None:
+            view = renderer.render(path.T_world_cam[i])
+        else:
+            view = expose(renderer, spec.motion, t, imaging)
+        signal = view.image * shading * gain_at(imaging, seed, t, i)
+        image = sensor(signal, imaging, np.random.default_rng([seed, 100, i]))
         stamp = f"{path.timestamps[i]:.6f}"
         _write_png(folder / "rgb" / f"{stamp}.png", image)
         _write_png(
@@ -155,37 +202,57 @@ def _write_png(path: Path, image: np.ndarray) -> None:
 
 
 def _write_metadata(
-    folder: Path, camera: Camera, path: Trajectory, fps: float, preset: str, seed: int, photos: bool
+    folder: Path,
+    camera: Camera,
+    path: Trajectory,
+    spec: Preset,
+    seed: int,
+    photos: bool,
+    imaging: Imaging,
 ) -> None:
     stamps = [f"{t:.6f}" for t in path.timestamps]
     rows = "".join(f"{s} rgb/{s}.png\n" for s in stamps)
     (folder / "rgb.txt").write_text(
-        f"# synthetic grey images ({preset}, seed {seed})\n# timestamp filename\n{rows}"
+        f"# synthetic grey images ({spec.name}, seed {seed})\n# timestamp filename\n{rows}"
     )
     write_tum(folder / "groundtruth.txt", path)
-    (folder / "camera.yaml").write_text(
-        "%YAML:1.0\n"
-        f"# ORB-SLAM3 settings format. pyvslam synthetic camera ({preset}), undistorted pinhole.\n"
-        'File.version: "1.0"\nCamera.type: "PinHole"\n'
-        f"Camera.fx: {camera.fx:.6f}\nCamera.fy: {camera.fy:.6f}\n"
-        f"Camera.cx: {camera.cx:.6f}\nCamera.cy: {camera.cy:.6f}\n"
-        "Camera.k1: 0.0\nCamera.k2: 0.0\nCamera.p1: 0.0\nCamera.p2: 0.0\n"
-        f"Camera.width: {camera.width}\nCamera.height: {camera.height}\nCamera.fps: {fps:g}\n"
-    )
+    (folder / "camera.yaml").write_text(_camera_yaml(camera, spec))
     info = {
         "generator": "pyvslam.datasets.synth",
         "format_version": FORMAT_VERSION,
-        "preset": preset,
+        "preset": spec.name,
         "seed": seed,
         "frames": len(path),
         "width": camera.width,
         "height": camera.height,
-        "fps": fps,
+        "fps": spec.fps,
         "photo_textures": photos,
         "path_length_m": path.path_length(),
         "mask": "mask/<timestamp>.png is 255 where the pixel centre sees dense/repetitive texture",
     }
+    if spec.motion is not None:
+        info["imaging"] = dataclasses.asdict(imaging)
+        info["timestamp"] = "middle of the exposure of the centre row (rolling shutter)"
     (folder / MARKER).write_text(json.dumps(info, indent=2) + "\n")
+
+
+def _camera_yaml(camera: Camera, spec: Preset) -> str:
+    """The camera in the ORB-SLAM3 settings format (what the TUM loader reads)."""
+    k1, k2, p1, p2, k3 = camera.dist
+    kind = "radial-tangential distortion" if camera.is_distorted else "undistorted pinhole"
+    text = (
+        "%YAML:1.0\n"
+        f"# ORB-SLAM3 settings format. pyvslam synthetic camera ({spec.name}), {kind}.\n"
+        'File.version: "1.0"\nCamera.type: "PinHole"\n'
+        f"Camera.fx: {camera.fx:.6f}\nCamera.fy: {camera.fy:.6f}\n"
+        f"Camera.cx: {camera.cx:.6f}\nCamera.cy: {camera.cy:.6f}\n"
+        f"Camera.k1: {k1!r}\nCamera.k2: {k2!r}\nCamera.p1: {p1!r}\nCamera.p2: {p2!r}\n"
+    )
+    if camera.is_distorted:
+        text += f"Camera.k3: {k3!r}\n"
+    return text + (
+        f"Camera.width: {camera.width}\nCamera.height: {camera.height}\nCamera.fps: {spec.fps:g}\n"
+    )
 
 
 def _move_into_place(tmp: Path, out: Path) -> None:
