@@ -10,7 +10,7 @@ row, mid-exposure, with every effect on or off.
 
 Motion blur is a per-pixel approximation of the average of the images over the exposure: each
 pixel's scene point (from the rendered depth) is followed from the start to the end of its row's
-exposure, and the sharp image is averaged over samples about a pixel apart (bilinear) along
+exposure, and the sharp image is averaged over samples about a pixel apart (bicubic) along
 that image motion. It is exact for a rotating camera and for planes seen without occlusion, and slightly off
 at depth edges. Averaging full sub-renders instead costs one render per sample (a 7-pixel blur
 needs about 15; see benchmarks/bench_synth.py).
@@ -174,13 +174,13 @@ def motion_blur(
     samples = int(np.clip(np.ceil(length) + 1, 2, MAX_BLUR_SAMPLES))
     total = np.zeros((h, w), np.float32)
     for k in range(samples):
-        frac = k / (samples - 1)
-        # the point that sits at (u, v) at this instant was at (u, v) - shift mid-exposure
+        frac = (k + 0.5) / samples  # the middles of equal parts of the exposure
+        # the point that sits at (u, v) at this instant was at (u, v) - shift mid-exposure;
+        # bicubic reads, as bilinear ones add their own blur (a 2 px smear came out with 11 %
+        # less gradient energy than the average of 41 sub-renders; bicubic: 3-4 % more)
         map_x = u - (first[0] + step[0] * frac)
         map_y = v - (first[1] + step[1] * frac)
-        total += cv2.remap(
-            view.image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
-        )
+        total += cv2.remap(view.image, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
     return total / samples
 
 
