@@ -77,7 +77,10 @@ def test_ground_truth_round_trips_through_the_tum_loader(tmp_path, preset):
     np.testing.assert_allclose(
         sequence.ground_truth.T_world_cam, truth.T_world_cam, atol=1e-6, rtol=0
     )
-    assert sequence.camera == synth.camera_for(160, 120)
+    camera = synth.camera_for(160, 120, preset)
+    np.testing.assert_allclose(sequence.camera.K, camera.K, atol=1e-6, rtol=0)  # 6 decimals
+    assert sequence.camera.dist == camera.dist
+    assert camera.is_distorted == (preset.endswith("_handheld") or preset == "loop_room")
     assert sequence.frame(19).image.shape == (120, 160)
     dense_share = np.mean(
         [cv2.imread(str(p), 0).mean() / 255 for p in sorted((out / "mask").glob("*.png"))]

@@ -72,8 +72,16 @@ def pixel_rays(camera: Camera, pixels: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.ones_like(x)], axis=1).astype(np.float32)
 
 
-def project(camera: Camera, points_cam: np.ndarray) -> np.ndarray:
-    """Camera-frame points (..., 3) -> distorted pixels (..., 2), as ``cv2.projectPoints``."""
-    z = points_cam[..., 2]
-    xd, yd = distort(points_cam[..., 0] / z, points_cam[..., 1] / z, camera.dist)
-    return np.stack([camera.fx * xd + camera.cx, camera.fy * yd + camera.cy], axis=-1)
+def interpolate_rays(xs: np.ndarray, ys: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """(M, 3) float32 rays at (M, 2) sub-pixel positions, bilinear in the (H, W) ray grids
+    (linear extrapolation past the border)."""
+    h, w = xs.shape
+    col = np.clip(np.floor(pixels[:, 0]).astype(np.int64), 0, w - 2)
+    row = np.clip(np.floor(pixels[:, 1]).astype(np.int64), 0, h - 2)
+    fu, fv = pixels[:, 0] - col, pixels[:, 1] - row
+    out = [np.ones(len(pixels))]
+    for grid in (ys, xs):
+        top = grid[row, col] * (1 - fu) + grid[row, col + 1] * fu
+        bottom = grid[row + 1, col] * (1 - fu) + grid[row + 1, col + 1] * fu
+        out.insert(0, top * (1 - fv) + bottom * fv)
+    return np.stack(out, axis=1).astype(np.float32)

@@ -104,7 +104,7 @@ class Renderer:
         cam = self.camera
         if cam.is_distorted:
             if hasattr(self, "_xs"):  # sub-pixels: interpolate the exact rays of the pixels
-                return _interpolate_rays(self._xs, self._ys, pixels)
+                return lens.interpolate_rays(self._xs, self._ys, pixels)
             return lens.pixel_rays(cam, pixels)
         x = (pixels[:, 0] - cam.cx) / cam.fx
         y = (pixels[:, 1] - cam.cy) / cam.fy
@@ -344,21 +344,6 @@ def _distinct(candidates: np.ndarray) -> np.ndarray:
     c = -np.sort(-c, axis=1)  # valid indices first
     keep = (c >= 0).any(axis=0)
     return c[:, keep]
-
-
-def _interpolate_rays(xs: np.ndarray, ys: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """(M, 3) float32 rays at (M, 2) sub-pixel positions, bilinear in the (H, W) ray grids
-    (linear extrapolation past the border)."""
-    h, w = xs.shape
-    col = np.clip(np.floor(pixels[:, 0]).astype(np.int64), 0, w - 2)
-    row = np.clip(np.floor(pixels[:, 1]).astype(np.int64), 0, h - 2)
-    fu, fv = pixels[:, 0] - col, pixels[:, 1] - row
-    out = [np.ones(len(pixels))]
-    for grid in (ys, xs):
-        top = grid[row, col] * (1 - fu) + grid[row, col + 1] * fu
-        bottom = grid[row + 1, col] * (1 - fu) + grid[row + 1, col + 1] * fu
-        out.insert(0, top * (1 - fv) + bottom * fv)
-    return np.stack(out, axis=1).astype(np.float32)
 
 
 def _clip_near(quad: np.ndarray) -> np.ndarray:
