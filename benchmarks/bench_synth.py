@@ -47,7 +47,7 @@ def bench_render(args: argparse.Namespace, preset: str, tmp: str) -> None:
     )
 
 
-def bench_effects(args: argparse.Namespace, preset: str, samples: int = 6) -> None:
+def bench_effects(args: argparse.Namespace, preset: str, samples: int = 4) -> None:
     spec = get_preset(preset)
     scene = synth.scene_for(preset)
     times = np.linspace(0.5, len(synth.trajectory_for(preset)) / spec.fps - 0.5, samples)
@@ -72,8 +72,8 @@ def bench_subrenders(renderer: Renderer, spec, times: np.ndarray, setting) -> No
         half = setting.exposure_s / 2
         centre, start, end = (spec.motion(np.array([t + d])) for d in (0.0, -half, half))
         view = renderer.render(centre[0])
-        first = imaging._image_motion(view, renderer, centre, start)
-        step = imaging._image_motion(view, renderer, centre, end) - first
+        first = imaging.image_motion(view, renderer, centre, start)
+        step = imaging.image_motion(view, renderer, centre, end) - first
         k = int(np.clip(np.ceil(np.percentile(np.hypot(*step), 99)) + 1, 2, 25))
         counts.append(k)
         poses = spec.motion(t + (np.arange(k) + 0.5) / k * setting.exposure_s - half)

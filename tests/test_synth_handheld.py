@@ -3,6 +3,7 @@ determinism, the distorted camera's file, and the presets' motion statistics."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -268,7 +269,7 @@ def test_effects_are_named_and_checked(tmp_path, capsys):
     assert main(argv) == 0
     info = json.loads((out / "synth.json").read_text())["imaging"]
     assert info == {
-        **json.loads(json.dumps(synth.PLAIN.__dict__)),
+        **dataclasses.asdict(synth.PLAIN),
         "readout_s": 0.03,
         "read_noise": 2.0,
         "shot_noise": 0.1,

@@ -167,7 +167,7 @@ def motion_blur(
     cam = renderer.camera
     h, w = cam.height, cam.width
     v, u = np.mgrid[0:h, 0:w].astype(np.float32)
-    first, last = (_image_motion(view, renderer, centre, other) for other in (start, end))
+    first, last = (image_motion(view, renderer, centre, other) for other in (start, end))
     step = last - first
     # samples about a pixel apart along the longest blurs but the fastest 1 % of pixels
     length = float(np.percentile(np.hypot(step[0], step[1]), 99))
@@ -184,12 +184,12 @@ def motion_blur(
     return total / samples
 
 
-def _image_motion(view: View, renderer: Renderer, centre, other) -> np.ndarray:
+def image_motion(view: View, renderer: Renderer, centre, other) -> np.ndarray:
     """(2, H, W) float32 pixel displacement of each pixel's scene point from ``centre`` to
     ``other`` poses; the sky moves as a point at infinity."""
     cam = renderer.camera
     h, w = cam.height, cam.width
-    rays = renderer._rays.reshape(h, w, 3)
+    rays = renderer.rays.reshape(h, w, 3)
     inverse_depth = np.where(np.isfinite(view.depth), 1.0 / view.depth, 0.0).astype(np.float32)
     R_c, C_c = centre[:, :3, :3], centre[:, :3, 3]
     R_o, C_o = other[:, :3, :3], other[:, :3, 3]

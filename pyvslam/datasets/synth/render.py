@@ -75,6 +75,11 @@ class Renderer:
                 :, None
             ]
 
+    @property
+    def rays(self) -> np.ndarray:
+        """(H * W, 3) float32 camera-frame rays (z = 1) of the pixel centres, row by row."""
+        return self._rays
+
     def render(self, T_world_cam: np.ndarray) -> View:
         """Render the view from ``T_world_cam``: (4, 4) camera-to-world (metres), or (H, 4, 4)
         for a rolling shutter, where image row r is seen from pose r."""
