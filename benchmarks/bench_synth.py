@@ -56,11 +56,16 @@ def bench_effects(args: argparse.Namespace, preset: str, samples: int = 4) -> No
     for name, setting in cases:
         renderer = Renderer(scene, synth.camera_for(args.width, args.height, preset, setting))
         imaging.expose(renderer, spec.motion, float(times[0]), setting)  # warm caches
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for t in times:
             imaging.expose(renderer, spec.motion, float(t), setting)
-        per_frame = (time.perf_counter() - t0) / samples
-        print(f"{preset:17s} {name:16s} {per_frame:6.3f} s/frame ({1 / per_frame:5.2f} frames/s)")
+        wall = (time.perf_counter() - t0) / samples
+        cpu = (time.process_time() - c0) / samples
+        print(
+            f"{preset:17s} {name:16s} {wall:6.3f} s/frame wall ({1 / wall:5.2f} frames/s), "
+            f"{cpu:6.3f} s CPU ({1 / cpu:5.2f} frames/s)",
+            flush=True,
+        )
         if name == "blur" and args.subrenders:
             bench_subrenders(renderer, spec, times, setting)
 
@@ -77,12 +82,12 @@ def bench_subrenders(renderer: Renderer, spec, times: np.ndarray, setting) -> No
         k = int(np.clip(np.ceil(np.percentile(np.hypot(*step), 99)) + 1, 2, 25))
         counts.append(k)
         poses = spec.motion(t + (np.arange(k) + 0.5) / k * setting.exposure_s - half)
-        t0 = time.perf_counter()
+        c0 = time.process_time()
         np.mean([renderer.render(T).image for T in poses], axis=0)
-        seconds += time.perf_counter() - t0
+        seconds += time.process_time() - c0
     per_frame = seconds / len(times)
     print(
-        f"{spec.name:17s} {'blur subrenders':16s} {per_frame:6.3f} s/frame "
+        f"{spec.name:17s} {'blur subrenders':16s} {per_frame:6.3f} s CPU per frame "
         f"(mean {np.mean(counts):.1f} renders per frame)"
     )
 

@@ -10,10 +10,12 @@ row, mid-exposure, with every effect on or off.
 
 Motion blur is a per-pixel approximation of the average of the images over the exposure: each
 pixel's scene point (from the rendered depth) is followed from the start to the end of its row's
-exposure, and the sharp image is averaged over samples about a pixel apart (bicubic) along
-that image motion. It is exact for a rotating camera and for planes seen without occlusion, and slightly off
-at depth edges. Averaging full sub-renders instead costs one render per sample (a 7-pixel blur
-needs about 15; see benchmarks/bench_synth.py).
+exposure, and the sharp image is averaged over samples about a pixel apart (bicubic) along that
+image motion. For a turning camera it matches the average of 41 sub-renders to a median 0.1
+grey level (tests/test_synth_handheld.py); at depth edges, where neighbours move differently,
+it is approximate. Averaging full sub-renders instead costs one render per sample: on
+rotation_handheld 10.5 renders a frame on average, 1.7 s of CPU against about 0.1 s for this
+(``python benchmarks/bench_synth.py --effects --subrenders``; benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations

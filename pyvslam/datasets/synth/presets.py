@@ -89,6 +89,13 @@ def _continuous(name: str, motion, fps: float, seconds: float, scene, **kwargs) 
     return Preset(name, fps, _sampled(motion, fps), scene, motion, round(seconds * fps), **kwargs)
 
 
+def _handheld(name: str, motion, seconds: float) -> Preset:
+    """A 30 Hz walk in the office through freiburg1's camera, with hand-held imaging."""
+    return _continuous(
+        name, motion, 30.0, seconds, office.office, camera=lens.fr1_camera, imaging=HANDHELD
+    )
+
+
 def get_preset(name: str) -> Preset:
     """The preset called ``name``, or ConfigError listing the allowed names."""
     builders = {
@@ -110,33 +117,11 @@ def get_preset(name: str) -> Preset:
         "sweep_foliage": Preset(
             "sweep_foliage", 30.0, trajectories.sweep, lambda s, t, p, d: room(s, t, p, d, True)
         ),
-        "room_handheld": _continuous(
-            "room_handheld",
-            handheld.room_walk,
-            30.0,
-            handheld.ROOM_S,
-            office.office,
-            camera=lens.fr1_camera,
-            imaging=HANDHELD,
+        "room_handheld": _handheld("room_handheld", handheld.room_walk, handheld.ROOM_S),
+        "rotation_handheld": _handheld(
+            "rotation_handheld", handheld.rotation_look, handheld.ROTATION_S
         ),
-        "rotation_handheld": _continuous(
-            "rotation_handheld",
-            handheld.rotation_look,
-            30.0,
-            handheld.ROTATION_S,
-            office.office,
-            camera=lens.fr1_camera,
-            imaging=HANDHELD,
-        ),
-        "loop_room": _continuous(
-            "loop_room",
-            handheld.loop_walk,
-            30.0,
-            handheld.LOOP_ROOM_S,
-            office.office,
-            camera=lens.fr1_camera,
-            imaging=HANDHELD,
-        ),
+        "loop_room": _handheld("loop_room", handheld.loop_walk, handheld.LOOP_ROOM_S),
         "loop_drive": _continuous(
             "loop_drive",
             block.loop_drive,
