@@ -90,14 +90,15 @@ def loop_walk(t: np.ndarray) -> np.ndarray:
 
 
 def rotation_look(t: np.ndarray) -> np.ndarray:
-    """rotation_handheld: standing 2.5 m before the desk wall (+z), turning fast about all three
-    axes (yaw +-21 deg, pitch +-12 deg, roll +-15 deg) while the hand drifts a few centimetres."""
+    """rotation_handheld: standing 1.6 m before the desk wall (+z), 0.6-1.5 m from the desk and
+    what is on it (as close as fr1_rpy's desk), turning fast about all three axes (yaw +-21 deg,
+    pitch +-12 deg, roll +-15 deg) while the hand drifts a few centimetres."""
     t = np.asarray(t, np.float64)
     centres = np.stack(
         [
             0.035 * np.sin(2 * np.pi * t / 2.9),
             0.02 * np.sin(2 * np.pi * t / 2.1 + 0.8) + 0.2,
-            1.5 + 0.035 * np.cos(2 * np.pi * t / 2.9),
+            2.4 + 0.035 * np.cos(2 * np.pi * t / 2.9),
         ],
         axis=1,
     )
