@@ -4,9 +4,7 @@ determinism, the distorted camera's file, and the presets' motion statistics."""
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -21,14 +19,7 @@ from pyvslam.datasets.synth.scene import SceneBuilder
 from pyvslam.datasets.synth.textures import blocks
 from pyvslam.datasets.synth.trajectories import rotation_y
 from pyvslam.errors import ConfigError
-
-
-def folder_digest(folder: Path) -> str:
-    digest = hashlib.sha256()
-    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
-        digest.update(path.relative_to(folder).as_posix().encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()
+from tests.test_synth import folder_digest
 
 
 def wall(texture: np.ndarray, depth_m: float = 3.0, tpm: float = 100.0):
@@ -141,7 +132,8 @@ def test_noise_has_the_read_and_shot_variance():
 def test_distorted_render_puts_known_points_where_the_lens_model_does():
     """White squares on a dark wall 2 m away: their centroids in the fr1-distorted render sit at
     cv2.projectPoints' pixels, and pyvslam's undistort_points takes them back to the pinhole
-    projection (both within 0.5 px; corners of the image included)."""
+    projection (both within 0.5 px, corners of the image included; measured: 0.14 and 0.12 px,
+    where the lens moves the corner points by up to 13.7 px)."""
     tpm = 200.0
     texture = np.full((600, 800), 20.0, np.float32)  # 4 m x 3 m
     xs, ys = np.linspace(-1.12, 1.12, 7), np.linspace(-0.85, 0.75, 5)  # out to the corners
