@@ -31,8 +31,26 @@ from .yolo_dataset import square_tiles  # the training set's tiling, to cut fram
 
 log = logging.getLogger(__name__)
 
-#: The model shipped with the package (see data/models/MODEL_CARD.md).
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "ggcm_yolov8n_320.onnx"
+MODEL_NAME = "ggcm_yolov8n_320.onnx"
+_PACKAGE_DIR = Path(__file__).resolve().parent  # semantic_filter/
+
+
+def shipped_model(package_dir: Path = _PACKAGE_DIR) -> Path:
+    """The model of the repository's ``data/models/`` (its card: MODEL_CARD.md beside it).
+
+    A wheel carries it inside this package (``semantic_filter/_data/models``, see setup.py); a
+    checkout, plain or editable, has it beside the package. The installed path if it exists,
+    else the checkout's (which :func:`load_model`'s error then names).
+
+    Args:
+        package_dir: the ``semantic_filter`` package folder (a test gives another layout).
+    """
+    installed = package_dir / "_data" / "models" / MODEL_NAME
+    return installed if installed.is_file() else package_dir.parent / "data" / "models" / MODEL_NAME
+
+
+#: The model shipped with the package.
+DEFAULT_MODEL = shipped_model()
 PAD_VALUE = 114  # ultralytics' letterbox grey
 MAX_WH = 7680  # ultralytics' class offset for class-wise NMS in one pass
 MAX_DET = 300
@@ -215,7 +233,7 @@ def load_model(path: str | Path, threads: int = 2) -> tuple[ort.InferenceSession
     if not path.is_file():
         raise ModelLoadError(
             f"model {path} not found; pass model=PATH (an ONNX file from `python -m "
-            f"semantic_filter export`) or restore {DEFAULT_MODEL.name} in data/models/"
+            f"semantic_filter export`) or restore the shipped {DEFAULT_MODEL}"
         )
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads

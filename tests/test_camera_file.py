@@ -8,6 +8,7 @@ import pytest
 
 from pyvslam.datasets import read_camera_file
 from pyvslam.datasets.camera_file import read_camera_settings
+from pyvslam.datasets.registry import demo_path
 from pyvslam.errors import CameraError
 
 ORB_SLAM3_V1 = """%YAML:1.0
@@ -77,8 +78,8 @@ def test_old_spelling_without_k3_or_fps(tmp_path):
     assert settings.fps is None
 
 
-def test_demo_camera_file(repo_root):
-    cam = read_camera_file(repo_root / "data" / "demo" / "kitti07" / "camera.yaml")
+def test_demo_camera_file():
+    cam = read_camera_file(demo_path() / "camera.yaml")
     assert (cam.width, cam.height, cam.fx, cam.cx, cam.cy) == (
         1226,
         370,

@@ -24,10 +24,12 @@ from pyvslam import cli
 from pyvslam import io as pio
 from pyvslam.datasets import open_sequence
 from pyvslam.datasets.download import extract_into_place
+from pyvslam.datasets.registry import demo_path
 from pyvslam.errors import CameraError, DatasetError, DownloadError, FilterError
 from pyvslam.filters import make_filter
+from semantic_filter.yolo_onnx import DEFAULT_MODEL
 
-DEMO = Path(__file__).resolve().parents[1] / "data" / "demo" / "kitti07"
+DEMO = demo_path()
 # The VO needs about 5 frames of parallax to initialize, so the damage comes after a clean stretch.
 N_FRAMES = 18
 ZERO, TRUNCATED, WRONG_SIZE, MISSING = 10, 11, 12, 13  # the damaged frames
@@ -183,15 +185,12 @@ def test_corrupt_archive_is_removed_and_leaves_nothing(tmp_path, cut):
     assert sorted(p.name for p in tmp_path.iterdir()) == [], "no half-extracted folder may remain"
 
 
-MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "ggcm_yolov8n_320.onnx"
-
-
 def _bad_model(tmp_path: Path, kind: str) -> Path:
     path = tmp_path / f"{kind}.onnx"
     if kind == "zero":
         path.write_bytes(b"")
     elif kind == "truncated":
-        path.write_bytes(MODEL.read_bytes()[: 200_000])
+        path.write_bytes(DEFAULT_MODEL.read_bytes()[: 200_000])
     elif kind == "garbage":
         path.write_bytes(np.random.default_rng(0).bytes(4096))
     elif kind == "text":
@@ -206,7 +205,7 @@ def test_corrupt_onnx_model_is_a_filter_error(tmp_path, kind):
         make_filter("yolo", {"model": str(path)})
 
 
-@pytest.mark.skipif(not MODEL.is_file(), reason="the shipped ONNX model is absent")
+@pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="the shipped ONNX model is absent")
 def test_corrupt_model_stops_the_cli_before_any_frame(tmp_path, capsys):
     path = _bad_model(tmp_path, "truncated")
     out = tmp_path / "out"

@@ -17,9 +17,10 @@ import pytest
 
 import pyvslam
 from pyvslam import io as pio
+from pyvslam.datasets.registry import demo_path
 from pyvslam.errors import FilterError
 
-DEMO = Path(__file__).resolve().parents[1] / "data" / "demo" / "kitti07"
+DEMO = demo_path()
 # The VO waits for 1.5 degrees of parallax before it initializes (about frame 5 on this clip),
 # so the clean stretch is long enough to initialize and track before anything breaks.
 NORMAL = list(range(12))  # demo frames 0..11 as they are

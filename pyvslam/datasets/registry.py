@@ -39,6 +39,7 @@ TUM_SEQUENCES: dict[int, tuple[str, ...]] = {
 KITTI_SEQUENCES = tuple(f"{i:02d}" for i in range(22))
 KITTI_WITH_GROUND_TRUTH = tuple(f"{i:02d}" for i in range(11))
 DEMO_NAME = "demo"
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # pyvslam/
 
 TUM_BASE_URL = "https://cvg.cit.tum.de/rgbd/dataset"
 
@@ -130,11 +131,26 @@ def sequence_path(name: str, data_root: Path) -> Path:
     return data_root / "KITTI" / "sequences" / rest
 
 
-def demo_path() -> Path:
-    """The demo clip shipped beside the package: ``<repo>/data/demo/kitti07``."""
-    import pyvslam
+def shipped_path(*parts: str, package_dir: Path = _PACKAGE_DIR) -> Path:
+    """A file or folder of the repository's top-level ``data/``, where this install keeps it.
 
-    return Path(pyvslam.__file__).resolve().parents[1] / "data" / "demo" / "kitti07"
+    A wheel carries ``data/demo`` inside the package (``pyvslam/_data/demo``, see setup.py);
+    a checkout, plain or editable, has it beside the package (``<repo>/data/demo``).
+
+    Args:
+        parts: the path under ``data/``, e.g. ``("demo", "kitti07")``.
+        package_dir: the ``pyvslam`` package folder (a test gives another layout).
+    Returns:
+        The installed path if it exists, else the checkout's (which the caller's error about a
+        missing file then names).
+    """
+    installed = package_dir.joinpath("_data", *parts)
+    return installed if installed.exists() else package_dir.parent.joinpath("data", *parts)
+
+
+def demo_path() -> Path:
+    """The demo clip shipped with pyvslam (KITTI 07, 100 frames): ``data/demo/kitti07``."""
+    return shipped_path("demo", "kitti07")
 
 
 def download_command(name: str) -> str:

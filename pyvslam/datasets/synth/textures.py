@@ -17,10 +17,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..registry import demo_path
+
 log = logging.getLogger(__name__)
 
-# The demo clip shipped with the repository (KITTI 07, CC BY-NC-SA 3.0): the photo source.
-DEMO_IMAGES = Path(__file__).resolve().parents[3] / "data" / "demo" / "kitti07" / "images"
+# The demo clip shipped with pyvslam (KITTI 07, CC BY-NC-SA 3.0): the photo source.
+DEMO_IMAGES = demo_path() / "images"
 
 
 def load_photos(folder: Path = DEMO_IMAGES, every: int = 7) -> list[np.ndarray]:
