@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
+import cv2
+import numba
 import numpy as np
 import pytest
 from hypothesis import given
@@ -13,6 +16,7 @@ from hypothesis import strategies as st
 
 from pyvslam.ablation import FilterSpec, Plan, ablate, parse_filter, parse_filters
 from pyvslam.ablation.plan import plan_from_options
+from pyvslam.ablation.runner import _worker_settings
 from pyvslam.errors import ConfigError
 from tests.test_ablation_fake import fake_ate, fake_run
 
@@ -135,6 +139,50 @@ def test_process_pool_survives_a_dying_worker(tmp_path: Path) -> None:
                       ("keep_all", 0): "failed", ("keep_all", 1): "failed"}
     assert all("worker process died" in o["error"] for o in result.outcomes
                if o["status"] == "failed")
+
+
+def test_each_worker_keeps_to_one_thread(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")  # this process's own: the workers get 1
+    plan = Plan(sequences=("KITTI/06",), filters=tuple(parse_filters("none,ggcm")), runs=2,
+                config={"features.n_features": "1500", "backend.helper_process": "true"})
+    result = ablate(plan, tmp_path, executor="process", jobs=2, run_fn=fake_run)
+    seen = [json.loads(p.read_text())["seen"] for p in sorted(tmp_path.glob("runs/*/*/*/run.json"))]
+    assert len(seen) == 4
+    for s in seen:
+        # the plan's setting is kept, the two that would start threads are overridden
+        assert s["config"] == {"features.n_features": "1500", "features.frontend_thread": False,
+                               "backend.helper_process": False}
+        assert (s["cv2_threads"], s["numba_threads"]) == (1, 1)
+        assert s["env"] == dict.fromkeys(s["env"], "1") and len(s["env"]) == 4
+        assert s["pid"] != os.getpid()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "4"
+    assert all(o["worker"]["cv2_threads"] == 1 and o["worker"]["threads"] == 1
+               for o in result.outcomes)
+    report = (tmp_path / "report.md").read_text()
+    assert ("- 4 run(s) in a worker of 1 thread(s): features.frontend_thread=False, "
+            "backend.helper_process=False; OpenCV 1 thread(s), numba 1;") in report
+
+
+def test_runs_in_this_process_keep_their_configuration(tmp_path: Path) -> None:
+    plan = Plan(sequences=("KITTI/06",), filters=tuple(parse_filters("none")), runs=2,
+                config={"features.frontend_thread": "true"})
+    result = ablate(plan, tmp_path, executor="serial", run_fn=fake_run)
+    seen = [json.loads(p.read_text())["seen"] for p in sorted(tmp_path.glob("runs/*/*/*/run.json"))]
+    assert [s["config"] for s in seen] == [{"features.frontend_thread": "true"}] * 2
+    assert [o["worker"] for o in result.outcomes] == [None, None]
+    assert "- 2 run(s) in the ablation's own process" in (tmp_path / "report.md").read_text()
+
+
+def test_a_one_thread_yolo_worker_gives_onnxruntime_one_thread() -> None:
+    payload = {"filter": "yolo", "filter_args": {"classes": "6"}, "config": {}, "threads": 1}
+    before = cv2.getNumThreads(), numba.get_num_threads()
+    try:
+        _, filter_args, worker = _worker_settings(payload)
+    finally:  # it sets this process's thread counts; the other tests keep theirs
+        cv2.setNumThreads(before[0])
+        numba.set_num_threads(before[1])
+    assert filter_args == {"classes": "6", "threads": "1"}
+    assert worker["filter_args"] == {"threads": "1"} and worker["numba_threads"] == 1
 
 
 # ------------------------------------------------------------------------------ the report

@@ -4,7 +4,8 @@ Module-level (not inside a test) so worker processes can import it. Its behaviou
 the filter: ``none`` and ``ggcm`` succeed with seeded errors (``ggcm`` 10 % lower), ``yolo``
 fails like a missing model, ``keep_all:crash=1`` kills its worker process, and
 ``keep_all:interrupt=N`` raises KeyboardInterrupt on seed N (a Ctrl-C in the middle).
-Every call is logged as one line (the run's folder) in ``<ablation folder>/calls.log``.
+Every call is logged as one line (the run's folder) in ``<ablation folder>/calls.log``, and
+``run.json`` says under ``"seen"`` what the run was given and which thread counts it ran with.
 Named ``test_*`` to sit with the ablation tests; it holds no tests itself.
 """
 
@@ -14,6 +15,8 @@ import os
 from pathlib import Path
 from types import SimpleNamespace
 
+import cv2
+import numba
 import numpy as np
 
 from pyvslam import io
@@ -40,6 +43,14 @@ def fake_ate(sequence: str, filter: str, seed: int) -> AteResult:
     )
 
 
+def seen_by_the_run(config: dict | None, filter_args: dict) -> dict:
+    """What a run was given and the thread counts of the process it ran in."""
+    env = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+    return {"config": config, "filter_args": filter_args, "pid": os.getpid(),
+            "cv2_threads": cv2.getNumThreads(), "numba_threads": numba.get_num_threads(),
+            "env": {name: os.environ.get(name) for name in env}}
+
+
 def fake_run(seq, *, data_root=None, filter="none", filter_args=None, config=None, seed=0,
              out=None, overwrite=False, max_frames=None, progress=False, **_):
     out = Path(out)
@@ -59,6 +70,6 @@ def fake_run(seq, *, data_root=None, filter="none", filter_args=None, config=Non
     io.write_json(out / "run.json", {
         "sequence": seq, "filter": filter, "seed": seed, "partial": False, "frames_total": n,
         "frames_processed": n, "frames_posed": n - 1, "seconds": 1.0, "fps": float(n),
-        "counts": counts, "ate": ate.as_dict(), "frames": [],
+        "counts": counts, "ate": ate.as_dict(), "frames": [], "seen": seen_by_the_run(config, args),
     })
     return SimpleNamespace(ate=ate, out_dir=out, counts=counts)

@@ -30,6 +30,11 @@ def test_smoke_runs_every_job(smoke: Path) -> None:
         assert o["frames_processed"] == 15 and o["partial"] is False
         # a working VO stays well under a metre over 15 frames of KITTI 06 (measured: 0.06 m)
         assert o["ate"]["rmse"] < 0.5
+        assert (o["worker"]["threads"], o["worker"]["cv2_threads"]) == (1, 1)
+    for path in smoke.glob("runs/*/*/*/run.json"):  # --jobs 2: each run on its worker's thread
+        config = json.loads(path.read_text())["config"]
+        assert config["features"]["frontend_thread"] is False
+        assert config["backend"]["helper_process"] is False
 
 
 def test_smoke_report_agrees_with_the_run_files(smoke: Path) -> None:

@@ -6,10 +6,16 @@ The function never raises for a failed run (it returns a ``"failed"`` outcome); 
 what the function cannot report itself (a worker process that died, a lost Ray task) into a
 ``"failed"`` outcome too, so one bad run never stops the others. A Ctrl-C is not a failure: it
 propagates, and the runs it interrupted are repeated on resume.
+
+A worker process or a Ray task has one CPU, so its run keeps to one thread: the executor gives
+each of its payloads ``"threads": 1``, and :func:`pyvslam.ablation.runner.execute_job` then runs
+with :data:`ONE_THREAD_CONFIG` and :func:`limit_threads`. Runs in this process keep their own
+configuration.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -27,7 +33,14 @@ JobFn = Callable[[Payload], dict[str, Any]]
 EXECUTORS = ("process", "serial", "ray")
 STOP_GRACE_S = 3.0  # seconds a stopped worker gets to write its partial run
 RAY_RETRIES = 2  # Ray re-runs a task whose worker died; after that it is a failed run
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+# Read once when numpy's BLAS, OpenMP and numba load, so they are set before a worker starts.
+ONE_THREAD_ENV = {name: "1" for name in (
+    "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")}
+# The front end's two worker threads and the BA helper process stay off: the run is then the
+# plain loop, which gives the same trajectory bit for bit (tested in test_vo_pipeline and
+# test_ba_helper). The YOLO filter's onnxruntime session gets one intra-op thread.
+ONE_THREAD_CONFIG = {"features.frontend_thread": False, "backend.helper_process": False}
+ONE_THREAD_FILTER_ARGS = {"yolo": {"threads": "1"}}
 
 
 def crash_outcome(payload: Payload, error: BaseException | str) -> dict[str, Any]:
@@ -37,11 +50,39 @@ def crash_outcome(payload: Payload, error: BaseException | str) -> dict[str, Any
             "filter": payload["label"], "run": payload["run"], "seed": payload["seed"]}
 
 
-def _init_worker() -> None:
-    """One thread per worker process: the parallelism is across runs, not inside one."""
-    import cv2
+def limit_threads(threads: int) -> dict[str, Any]:
+    """Keep OpenCV and numba in this process to ``threads`` threads.
 
-    cv2.setNumThreads(1)
+    Returns:
+        What the run gets, read back from the libraries and the environment: ``cv2_threads``,
+        ``numba_threads`` and the :data:`ONE_THREAD_ENV` variables.
+    """
+    import cv2
+    import numba
+
+    cv2.setNumThreads(threads)
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    return {"cv2_threads": cv2.getNumThreads(), "numba_threads": numba.get_num_threads(),
+            **{name: os.environ.get(name) for name in ONE_THREAD_ENV}}
+
+
+def _one_thread(payloads: list[Payload]) -> list[Payload]:
+    return [{**p, "threads": 1} for p in payloads]
+
+
+@contextlib.contextmanager
+def _one_thread_env() -> Iterator[None]:
+    """:data:`ONE_THREAD_ENV` for the workers started inside; this process's own values after."""
+    saved = {name: os.environ.get(name) for name in ONE_THREAD_ENV}
+    os.environ.update(ONE_THREAD_ENV)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def run_serial(payloads: list[Payload], fn: JobFn) -> Iterator[tuple[Payload, dict[str, Any]]]:
@@ -62,22 +103,20 @@ def run_processes(payloads: list[Payload], fn: JobFn, jobs: int
         fn: a picklable (module-level) function; it is imported again in each worker.
         jobs: number of worker processes.
     """
-    # Set before the workers start, so numpy/numba in them start single-threaded.
-    for name in _THREAD_VARS:
-        os.environ.setdefault(name, "1")
     broken: list[Payload] = []
-    yield from _pool_round(payloads, fn, jobs, broken)
-    for payload in broken:
-        alone: list[Payload] = []
-        yield from _pool_round([payload], fn, 1, alone)
-        if alone:
-            yield payload, crash_outcome(payload, "the worker process died during this run")
+    with _one_thread_env():  # the workers start as the pool hands out runs
+        yield from _pool_round(_one_thread(payloads), fn, jobs, broken)
+        for payload in broken:
+            alone: list[Payload] = []
+            yield from _pool_round([payload], fn, 1, alone)
+            if alone:
+                yield payload, crash_outcome(payload, "the worker process died during this run")
 
 
 def _pool_round(payloads: list[Payload], fn: JobFn, jobs: int, broken: list[Payload]
                 ) -> Iterator[tuple[Payload, dict[str, Any]]]:
     """One pool over ``payloads``; runs lost to a broken pool are appended to ``broken``."""
-    pool = ProcessPoolExecutor(max_workers=max(1, jobs), initializer=_init_worker,
+    pool = ProcessPoolExecutor(max_workers=max(1, jobs),
                                mp_context=multiprocessing.get_context("spawn"))
     try:
         futures: dict[Future, Payload] = {pool.submit(fn, p): p for p in payloads}
@@ -135,8 +174,9 @@ def run_ray(payloads: list[Payload], fn: JobFn, jobs: int, address: str | None
         ray.init(address=address, **kwargs)
     refs: dict[Any, Payload] = {}
     try:
-        remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(_call)
-        refs = {remote.remote(fn, p): p for p in payloads}
+        remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES,
+                            runtime_env={"env_vars": ONE_THREAD_ENV})(_call)
+        refs = {remote.remote(fn, p): p for p in _one_thread(payloads)}
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
             for ref in done:

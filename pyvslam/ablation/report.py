@@ -163,6 +163,24 @@ def _notes(cells: list[Cell]) -> list[str]:
     return notes
 
 
+def _threads(outcomes: list[dict[str, Any] | None]) -> list[str]:
+    """How many threads the runs had, from what each run's worker recorded."""
+    kinds: dict[str, int] = {}
+    for o in outcomes:
+        if o is None or "worker" not in o:  # not run, or its worker died before reporting
+            continue
+        w = o["worker"]
+        if w:
+            env = ", ".join(f"{k}={v}" for k, v in w.items() if k.endswith("_NUM_THREADS"))
+            settings = ", ".join(f"{k}={v}" for k, v in {**w["config"], **w["filter_args"]}.items())
+            kind = (f"in a worker of {w['threads']} thread(s): {settings}; OpenCV "
+                    f"{w['cv2_threads']} thread(s), numba {w['numba_threads']}; {env}")
+        else:
+            kind = "in the ablation's own process, with the threads its configuration gives"
+        kinds[kind] = kinds.get(kind, 0) + 1
+    return [f"- {n} run(s) {kind}." for kind, n in kinds.items()]
+
+
 def _failures(plan: Plan, outcomes: list[dict[str, Any] | None]) -> list[str]:
     lines = []
     for job, o in zip(plan.jobs(), outcomes):
@@ -206,7 +224,7 @@ def render_markdown(plan: Plan, outcomes: list[dict[str, Any] | None], cells: li
                       "per-run RMSE; pairs with equal RMSE are dropped):", "",
                       *_paired_table(seq_pairs), ""]
         lines += [f"![{name}]({name})" for name in figures.get(seq, [])] + [""]
-    notes = _notes(cells)
+    notes = _notes(cells) + _threads(outcomes)
     if notes:
         lines += ["## Notes", "", *notes, ""]
     lines += _failures(plan, outcomes)

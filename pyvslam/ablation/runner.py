@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import io
 from ..errors import ConfigError, OutputError
-from .executors import execute
+from .executors import ONE_THREAD_CONFIG, ONE_THREAD_FILTER_ARGS, execute, limit_threads
 from .plan import Job, Plan
 
 log = logging.getLogger(__name__)
@@ -60,19 +60,24 @@ def _default_run(seq: str, **kwargs: Any) -> Any:
 def execute_job(payload: dict[str, Any], run_fn: RunFn | None = None) -> dict[str, Any]:
     """One run: call ``run_fn`` (default :func:`pyvslam.run`), summarise its ``run.json``.
 
+    A payload with ``"threads": 1`` (a worker process or a Ray task) runs on one thread: the
+    settings of :data:`~pyvslam.ablation.executors.ONE_THREAD_CONFIG` win over the plan's.
+
     Returns:
         The outcome: ``{"status": "ok", ...}`` with the run's figures, or ``{"status":
-        "failed", "error": ...}``. Any Exception of the run is a failed outcome; a
+        "failed", "error": ...}``, and ``"worker"``: the thread settings the run had (None for
+        a run in the ablation's own process). Any Exception of the run is a failed outcome; a
         KeyboardInterrupt propagates (the run is then repeated on resume).
     """
     run_fn = run_fn or _default_run
     out = Path(payload["out"])
     started = time.time()
     (out / SERIES_FILE).unlink(missing_ok=True)  # left by an interrupted earlier attempt
+    config, filter_args, worker = _worker_settings(payload)
     try:
         result = run_fn(
             payload["sequence"], data_root=payload["data_root"], filter=payload["filter"],
-            filter_args=payload["filter_args"] or None, config=payload["config"] or None,
+            filter_args=filter_args or None, config=config or None,
             seed=payload["seed"], out=out, overwrite=True, max_frames=payload["max_frames"],
             progress=False,
         )
@@ -83,8 +88,23 @@ def execute_job(payload: dict[str, Any], run_fn: RunFn | None = None) -> dict[st
                     payload["seed"], exc)
         outcome = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
     outcome.update(sequence=payload["sequence"], filter=payload["label"], run=payload["run"],
-                   seed=payload["seed"], wall_seconds=round(time.time() - started, 3))
+                   seed=payload["seed"], wall_seconds=round(time.time() - started, 3),
+                   worker=worker)
     return outcome
+
+
+def _worker_settings(payload: dict[str, Any]
+                     ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any] | None]:
+    """The run's config overrides and filter arguments, and its thread settings (or None)."""
+    config, filter_args = dict(payload["config"] or {}), dict(payload["filter_args"] or {})
+    threads = payload.get("threads")
+    if threads is None:
+        return config, filter_args, None
+    config.update(ONE_THREAD_CONFIG)
+    filter_args.update(ONE_THREAD_FILTER_ARGS.get(payload["filter"], {}))
+    worker = {"threads": threads, **limit_threads(threads), "config": dict(ONE_THREAD_CONFIG),
+              "filter_args": ONE_THREAD_FILTER_ARGS.get(payload["filter"], {})}
+    return config, filter_args, worker
 
 
 def _write_series(path: Path, ate: Any) -> None:
