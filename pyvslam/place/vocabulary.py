@@ -272,27 +272,21 @@ def check_descriptors(descriptors: np.ndarray) -> np.ndarray:
 
 
 def vocabulary_path(name: str = VOCABULARY_FILE) -> Path:
-    """Where the shipped vocabulary ``name`` lies: ``data/vocabulary/`` beside the package.
-
-    Looks beside the installed package first, then in the source checkout's ``data/`` (the
-    package's parent folder).
+    """Where the shipped vocabulary ``name`` lies: ``data/vocabulary/`` of the repository, or
+    its copy inside an installed wheel (:func:`~pyvslam.datasets.registry.shipped_path`).
 
     Raises:
-        VocabularyError: the file is in neither place.
+        VocabularyError: the file is not there.
     """
-    package = Path(__file__).resolve().parents[1]  # .../pyvslam
-    candidates = [
-        package / "data" / "vocabulary" / name,
-        package.parent / "data" / "vocabulary" / name,
-    ]
-    for path in candidates:
-        if path.is_file():
-            return path
-    looked = ", ".join(str(p) for p in candidates)
-    raise VocabularyError(
-        f"vocabulary {name} not found (looked in {looked}); train one with "
-        "`python -m pyvslam vocabulary --images DIR --out FILE`"
-    )
+    from ..datasets.registry import shipped_path
+
+    path = shipped_path("vocabulary", name)
+    if not path.is_file():
+        raise VocabularyError(
+            f"vocabulary {name} not found at {path}; train one with "
+            "`python -m pyvslam vocabulary --images DIR --out FILE`"
+        )
+    return path
 
 
 def default_vocabulary() -> Vocabulary:
