@@ -106,6 +106,9 @@ class MappingConfig:
 class BackendConfig:
     """Local bundle adjustment over the newest keyframe and its covisible neighbours."""
 
+    # "covisibility": the newest keyframe and its covisible ones, every other observer of their
+    # points fixed (ORB-SLAM); "recent": the last window_size keyframes, the oldest fixed
+    window: Literal["covisibility", "recent"] = "covisibility"
     window_size: int = 8  # at most this many keyframes optimized: the newest and its covisible
     min_covisible: int = 15  # shared points that make a keyframe covisible (ORB-SLAM's 15)
     fixed_keyframes: int = 2  # held fixed at least (the gauge and the monocular scale)

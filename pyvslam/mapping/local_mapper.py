@@ -156,33 +156,22 @@ class LocalMapper:
         log.debug("local BA: %s", stats)
 
     def _window(self, the_map: Map, n_fixed: int | None = None) -> Window | None:
-        """The local window of the map's newest keyframe, the ORB-SLAM way.
+        """The local window of the map's newest keyframe (``backend.window``).
 
-        Optimized: the newest keyframe and its covisible keyframes (at least
-        ``backend.min_covisible`` shared points; the ``window_size - 1`` strongest). Its points:
-        every living point they observe. Held fixed: every other keyframe that observes those
-        points, so no observation is left out for lack of a second view; when fewer than
-        ``n_fixed`` (default ``fixed_keyframes``) are fixed that way (a young map), the oldest
-        optimized keyframes are fixed too, for the gauge and the monocular scale.
+        ``"covisibility"``, the ORB-SLAM way. Optimized: the newest keyframe and its covisible
+        keyframes (at least ``backend.min_covisible`` shared points; the ``window_size - 1``
+        strongest). Its points: every living point they observe. Held fixed: every other
+        keyframe that observes those points, so no observation is left out for lack of a
+        second view. ``"recent"``: the last ``window_size`` keyframes and all their points.
+        Either way, when fewer than ``n_fixed`` (default ``fixed_keyframes``) keyframes are
+        fixed, the oldest optimized ones are fixed too, for the gauge and the monocular scale.
         """
         backend = self.config.backend
-        data = {kf.id: kf for kf in the_map.keyframes if kf.has_data}
-        newest = the_map.keyframes[-1]
-        graph = the_map.covisibility()
-        near = [k for k in graph.neighbours(newest.id, backend.min_covisible) if k in data]
-        local = {newest.id, *near[: backend.window_size - 1]}
-        in_window = np.zeros(len(the_map.alive), bool)
-        for k in local:
-            ids = data[k].point_ids
-            in_window[ids[ids >= 0]] = True
-        in_window &= the_map.alive
-        observers = {
-            k
-            for k, kf in data.items()
-            if k not in local and in_window[kf.point_ids[kf.point_ids >= 0]].any()
-        }
-        kfs = [data[k] for k in sorted(local | observers)]
-        fixed = np.array([kf.id in observers for kf in kfs])
+        if backend.window == "recent":
+            kfs = the_map.recent_keyframes(backend.window_size)
+            fixed, in_window = np.zeros(len(kfs), bool), None
+        else:
+            kfs, fixed, in_window = _covisible_window(the_map, backend)
         wanted = backend.fixed_keyframes if n_fixed is None else n_fixed
         for i in np.flatnonzero(~fixed)[: max(wanted - int(fixed.sum()), 0)]:
             if (~fixed).sum() > 1:
@@ -197,6 +186,26 @@ class LocalMapper:
             self.config.features.scale_factor,
             points=in_window,
         )
+
+
+def _covisible_window(the_map: Map, backend) -> tuple[list[Keyframe], np.ndarray, np.ndarray]:
+    """(keyframes oldest first, (K,) fixed, (N,) bool over point ids: the window's points)."""
+    data = {kf.id: kf for kf in the_map.keyframes if kf.has_data}
+    newest = the_map.keyframes[-1]
+    near = the_map.covisibility().neighbours(newest.id, backend.min_covisible)
+    local = {newest.id, *[k for k in near if k in data][: backend.window_size - 1]}
+    in_window = np.zeros(len(the_map.alive), bool)
+    for k in local:
+        ids = data[k].point_ids
+        in_window[ids[ids >= 0]] = True
+    in_window &= the_map.alive
+    observers = {
+        k
+        for k, kf in data.items()
+        if k not in local and in_window[kf.point_ids[kf.point_ids >= 0]].any()
+    }
+    kfs = [data[k] for k in sorted(local | observers)]
+    return kfs, np.array([kf.id in observers for kf in kfs]), in_window
 
 
 def _ms(t0: float) -> float:
