@@ -165,6 +165,8 @@ def run(
     evaluate: bool = True,
     max_frames: int | None = None,
     progress: bool = False,
+    viz: bool = False,
+    rrd: str | Path | None = None,
 ) -> RunResult:
     """Run the monocular odometry over one sequence.
 
@@ -183,6 +185,9 @@ def run(
         evaluate: compute the ATE when the sequence has ground truth.
         max_frames: stop after this many frames (the run is then not partial).
         progress: show a progress bar.
+        viz: stream the run to a rerun viewer it starts (the ``viz`` extra).
+        rrd: write the same recording to this ``.rrd`` file. With ``viz`` or ``rrd`` the
+            results folder also gets ``frames.npz`` (keypoints and their fates, for ``view``).
     Returns:
         A :class:`RunResult`.
     """
@@ -203,9 +208,16 @@ def run(
         folder = claim(path, overwrite=overwrite)
     n_total = len(sequence) if max_frames is None else min(len(sequence), max_frames)
     cv2.setRNGSeed(seed)
-    vo = VisualOdometry(sequence.camera, vo_config, keypoint_filter=flt, seed=seed)
+    viewer = None
+    if viz or rrd is not None:
+        from .viz.live import LiveViewer
+
+        viewer = LiveViewer(fname, sequence.camera, spawn=viz, rrd=rrd)
+    vo = VisualOdometry(sequence.camera, vo_config, keypoint_filter=flt, seed=seed,
+                        record_keypoints=viewer is not None)
     state = _RunState(sequence=sequence, filter_name=fname, vo=vo, config=vo_config, seed=seed,
                       folder=folder, n_total=n_total, evaluate=evaluate)
+    state.viewer = viewer
     try:
         with _sigterm_as_interrupt():
             state.process_all(progress)
@@ -239,6 +251,7 @@ class _RunState:
         self.records: list[dict[str, Any]] = []
         self.seconds = 0.0
         self.result: RunResult | None = None
+        self.viewer: Any = None  # viz.live.LiveViewer with --viz/--rrd
 
     def process_all(self, progress: bool) -> None:
         from tqdm import tqdm
@@ -270,8 +283,13 @@ class _RunState:
             log.warning("skipping frame %d: %s", index, prepared)
             ts = float(self.sequence.timestamps[index])
             self.records.append(_skipped_record(index, ts, str(prepared)))
+            if self.viewer is not None:
+                self.viewer.frame(None, None, self.records[-1], self.vo)
             return
-        self.records.append(_frame_record(self.vo.process(prepared)))
+        res = self.vo.process(prepared)
+        self.records.append(_frame_record(res))
+        if self.viewer is not None:
+            self.viewer.frame(prepared, res, self.records[-1], self.vo)
 
     def counts(self) -> dict[str, int]:
         out = {state.name: 0 for state in TrackState}
@@ -299,6 +317,8 @@ class _RunState:
         )
         if self.folder is not None:
             self.write(partial=partial, with_eval=True)
+        if self.viewer is not None:
+            self.viewer.finish(self.result, self.vo.surviving_points())
         return self.result
 
     def _finish_vo(self, partial: bool) -> None:
@@ -332,7 +352,9 @@ class _RunState:
         if getattr(self.sequence, "family", "") == "KITTI":
             io.write_kitti(f.file("trajectory.kitti"), traj)
         io.write_tum(f.file("keyframes.tum"), self.vo.keyframe_trajectory())
-        io.write_ply(f.file("map.ply"), np.asarray(self.vo.map_points(), dtype=np.float64))
+        io.write_ply(f.file("map.ply"), np.asarray(self.vo.surviving_points(), np.float64))
+        if self.viewer is not None:
+            self.viewer.frames.write(f.file("frames.npz"))
         result = self.result if with_eval else None
         ate = result.ate if result is not None else None
         if ate is not None:

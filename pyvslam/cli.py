@@ -16,7 +16,7 @@ import sys
 
 from .errors import PyVslamError, interrupt_in_chain
 
-COMMANDS = ("run", "eval", "datasets", "download", "synth", "ablate")
+COMMANDS = ("run", "eval", "datasets", "download", "synth", "ablate", "view")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -73,6 +73,28 @@ class FrameResult:
     is_keyframe: bool
     timings_ms: dict[str, float]  # keys: detect, filter, track, map, ba
     filter_stats: dict | None
+    detail: KeypointDetail | None = None  # only with VisualOdometry(record_keypoints=True)
+
+
+@dataclass(frozen=True)
+class KeypointDetail:
+    """What became of each keypoint of one frame (for the viewer; see ``record_keypoints``).
+
+    Attributes:
+        points_xy: (N, 2) float32 pixels of the keypoints the filter kept (as detected).
+        fate: (N,) uint8 per kept keypoint, one of :data:`FATES` (index = code).
+        dropped_xy: (M, 2) float32 pixels of the keypoints the filter dropped.
+        dropped_class: (M,) int64 the filter's class of each dropped keypoint (its
+            ``classify``), -1 when the filter has none.
+    """
+
+    points_xy: np.ndarray
+    fate: np.ndarray
+    dropped_xy: np.ndarray
+    dropped_class: np.ndarray
+
+
+FATES = ("unmatched", "inlier", "outlier", "new")  # KeypointDetail.fate codes 0..3
 
 
 @dataclass(frozen=True)
@@ -96,6 +118,7 @@ class PreparedFrame:
     detect_ms: float
     filter_ms: float
     read_ms: float = 0.0  # set by prepared_frames: decoding the image
+    dropped: tuple[np.ndarray, np.ndarray] | None = None  # record_keypoints: (xy, class)
 
 
 @dataclass
@@ -126,6 +149,7 @@ class VisualOdometry:
         keypoint_filter: called on every frame after detection, before matching.
         seed: picks the order of the RANSAC samples (initialization, PnP), so runs with different
             seeds differ the way RANSAC runs do, and the same seed repeats a run bit for bit.
+        record_keypoints: fill :attr:`FrameResult.detail` (for the viewer; costs a little).
     """
 
     def __init__(
@@ -134,8 +158,12 @@ class VisualOdometry:
         config: VOConfig | None = None,
         keypoint_filter: KeypointFilter | None = None,
         seed: int = 0,
+        record_keypoints: bool = False,
     ) -> None:
         self.camera = camera
+        self.record_keypoints = record_keypoints
+        self._last_track = None  # record_keypoints: this frame's TrackResult
+        self._retired_points: list[np.ndarray] = []  # surviving points of maps given up
         self.config = config or VOConfig()
         self.keypoint_filter = keypoint_filter
         self.seed = seed
@@ -198,13 +226,18 @@ class VisualOdometry:
             flt.on_frame(frame.index, frame.timestamp)  # a filter that must know which frame
         t0 = time.perf_counter()
         kps, n_repeated = self._detect(frame.image, corners)
+        kps_all = kps
         detect_ms = _ms(t0) + (corners.ms if corners is not None else 0.0)
         n_detected = len(kps)
         t0 = time.perf_counter()
-        kps, stats = self._filter(frame.image, kps)
+        kps, stats, keep = self._filter(frame.image, kps)
         filter_ms = _ms(t0)
         uv = self.camera.undistort_points(kps.points_xy)
-        return PreparedFrame(frame, kps, uv, n_detected, n_repeated, stats, detect_ms, filter_ms)
+        dropped = None
+        if self.record_keypoints and keep is not None:
+            dropped = _dropped(flt, frame.image, kps_all.points_xy[~keep])
+        return PreparedFrame(frame, kps, uv, n_detected, n_repeated, stats, detect_ms, filter_ms,
+                             dropped=dropped)
 
     def process(self, frame: Frame | PreparedFrame) -> FrameResult:
         """Estimate the pose of one frame; never raises for an expected per-frame failure.
@@ -215,6 +248,7 @@ class VisualOdometry:
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
         timings = dict.fromkeys(STAGES, 0.0)
         timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
+        self._last_track = None
         if len(kps) < self.config.features.min_keypoints:
             out = _Outcome(TrackState.NOT_INITIALIZED if self.map is None else TrackState.LOST)
             if self.map is not None:
@@ -240,7 +274,23 @@ class VisualOdometry:
             is_keyframe=out.is_keyframe,
             timings_ms=timings,
             filter_stats=prep.filter_stats,
+            detail=self._detail(prep, out) if self.record_keypoints else None,
         )
+
+    def _detail(self, prep: PreparedFrame, out: _Outcome) -> KeypointDetail:
+        """The fate of each kept keypoint of the frame just processed."""
+        n = len(prep.keypoints)
+        fate = np.zeros(n, np.uint8)
+        track = self._last_track
+        if track is not None:
+            fate[track.outlier_idx] = 2
+            fate[track.point_ids >= 0] = 1
+        kf = self._keyframes[-1] if out.is_keyframe and self._keyframes else None
+        if kf is not None and kf.frame_index == prep.frame.index and kf.point_ids is not None:
+            fate[(kf.point_ids >= 0) & (fate != 1)] = 3  # triangulated at this keyframe
+        xy, cls = prep.dropped if prep.dropped is not None else (np.zeros((0, 2), np.float32),
+                                                                 np.zeros(0, np.int64))
+        return KeypointDetail(prep.keypoints.points_xy, fate, xy, cls)
 
     def _uses_detection_mask(self) -> bool:
         flt = self.keypoint_filter
@@ -262,13 +312,14 @@ class VisualOdometry:
         found = corners.found if corners is not None else None
         return self._extractor.detect_distinct(image, mask, found)
 
-    def _filter(self, image: np.ndarray, kps: Keypoints) -> tuple[Keypoints, dict | None]:
+    def _filter(self, image: np.ndarray, kps: Keypoints):
+        """(kept keypoints, the filter's stats, the (N,) keep mask or None without a filter)."""
         flt = self.keypoint_filter
         if flt is None:
-            return kps, None
+            return kps, None, None
         keep = validate_keep_mask(flt, flt.keep(image, kps.points_xy, kps.sizes), len(kps))
         stats = flt.stats() if hasattr(flt, "stats") else None
-        return kps.subset(keep), stats
+        return kps.subset(keep), stats, keep
 
     # ---- initialization -----------------------------------------------------------------
     def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
@@ -381,6 +432,7 @@ class VisualOdometry:
                 the_map, uv, kps.descriptors, kps.octaves, self.config.tracking.relocalize_keyframes
             )
         timings["track"] = _ms(t0)
+        self._last_track = res
         if res.T_cam_world is None:
             return self._on_lost(frame, kps, uv, res.n_matches, res.n_inliers)
         state = TrackState.OK if self._lost == 0 else TrackState.RELOCALIZED
@@ -499,6 +551,7 @@ class VisualOdometry:
                 "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
             )
             self.finish()  # the old map's last window, before the map is let go
+            self._retired_points.append(self.map.surviving_points())
             self._anchor = invert(self._T_cw_last)
             self.map, self._pending, self._lost = None, None, 0
             self._initialize(frame, kps, uv)
@@ -532,6 +585,12 @@ class VisualOdometry:
         if self.map is None:
             return np.zeros((0, 3))
         return self.map.xyz[self.map.point_ids()].copy()
+
+    def surviving_points(self) -> np.ndarray:
+        """(N, 3) float64 every point that was never culled: those of the current map, those
+        forgotten with old keyframes, and those of maps given up after a loss."""
+        current = [self.map.surviving_points()] if self.map is not None else []
+        return np.concatenate([np.zeros((0, 3)), *self._retired_points, *current])
 
 
 def prepared_frames(
@@ -592,6 +651,13 @@ def prepared_frames(
     finally:
         detectors.shutdown(wait=True, cancel_futures=True)
         readers.shutdown(wait=True, cancel_futures=True)
+
+
+def _dropped(flt, image: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(xy, class) of the keypoints a filter dropped; class -1 where it has no ``classify``."""
+    if hasattr(flt, "classify") and len(xy):
+        return xy, np.asarray(flt.classify(image, xy), np.int64)
+    return xy, np.full(len(xy), -1, np.int64)
 
 
 def _ms(t0: float) -> float:

@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--out", help="results folder (default: results/<seq>/<filter>/<time>/)")
     run.add_argument("--overwrite", action="store_true", help="reuse a folder holding a run")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    view = p.add_argument_group("viewer (needs the viz extra: pip install \"pyvslam[viz]\")")
+    view.add_argument("--viz", action="store_true", help="stream the run to a rerun viewer")
+    view.add_argument("--rrd", metavar="FILE", help="write the rerun recording to FILE")
     p.set_defaults(func=main)
 
 
@@ -60,6 +63,8 @@ def main(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         max_frames=args.max_frames,
         progress=not args.no_progress,
+        viz=args.viz,
+        rrd=args.rrd,
     )
     print(result.summary())
     if result.ate is not None:

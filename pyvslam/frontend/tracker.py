@@ -6,6 +6,7 @@ point culling needs); it knows nothing of keyframe selection or the backend.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 
@@ -30,6 +31,7 @@ class TrackResult:
         point_ids: (N,) int64 map point matched (as an inlier) to each keypoint, -1 for none.
         n_matches: matches before refinement; n_inliers: after.
         used_pnp: whether the PnP RANSAC fallback was needed.
+        outlier_idx: (K,) int64 keypoints matched to a map point but rejected by the refinement.
     """
 
     T_cam_world: np.ndarray | None
@@ -37,6 +39,7 @@ class TrackResult:
     n_matches: int
     n_inliers: int
     used_pnp: bool = False
+    outlier_idx: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 class Tracker:
@@ -106,7 +109,7 @@ class Tracker:
             return TrackResult(None, none.point_ids, n_matches, n_inl, used_pnp)
         point_ids = np.full(n, -1, np.int64)
         point_ids[pairs[inl, 1]] = local_ids[pairs[inl, 0]]
-        return TrackResult(T, point_ids, n_matches, n_inl, used_pnp)
+        return TrackResult(T, point_ids, n_matches, n_inl, used_pnp, pairs[~inl, 1])
 
     def _first_matches(self, T_pred, xyz, pdesc, uv, desc, tree):
         """(T, pairs, used_pnp): search around the prediction (widening once), else PnP."""

@@ -74,6 +74,7 @@ class Map:
         self.found = np.zeros(capacity, np.int32)
         self.first_kf = np.zeros(capacity, np.int64)
         self._size = 0  # ids below this have been used at least once
+        self.forgotten: list[np.ndarray] = []  # (P, 3) points orphaned by released keyframes
 
     # ---- points -------------------------------------------------------------------------
     @property
@@ -174,8 +175,16 @@ class Map:
         for kf in self.keyframes[:-keep] if keep > 0 else self.keyframes:
             if not kf.has_data:
                 continue
+            seen = kf.point_ids[kf.point_ids >= 0]
             self.remove_observations(kf, np.flatnonzero(kf.point_ids >= 0))
+            orphans = np.unique(seen[~self.alive[seen]])
+            if len(orphans):  # good points, only out of the local map: the results keep them
+                self.forgotten.append(self.xyz[orphans].copy())
             kf.release()
+
+    def surviving_points(self) -> np.ndarray:
+        """(N, 3) float64 the living points and those forgotten with old keyframes."""
+        return np.concatenate([self.xyz[self.point_ids()], *self.forgotten])
 
 
 def invert(T: np.ndarray) -> np.ndarray:
