@@ -8,7 +8,7 @@ process; on a shared machine the CPU time is the steadier figure) and the load a
 first-call time is measured in a fresh interpreter: with numba's on-disk cache present it is the
 cache load, with --cold the cache files of semantic_filter/_kernels.py are deleted first (a full
 compile). --against REV also times the kernel module of that git revision on the same keypoints,
-alternating calls with today's, and prints the ratio: the fair comparison on a loaded machine.
+alternating calls with the working tree's, and prints the ratio: the fair comparison on a loaded machine.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def kernels_at(rev: str, folder: Path):
 
 
 def compare_with(rev: str, img: np.ndarray, pts: np.ndarray, repeat: int) -> None:
-    """Median CPU ms of today's kernel and of ``rev``'s on the same padded frame, alternating."""
+    """Median CPU ms of the working tree's kernel and of ``rev``'s on the same padded frame, alternating."""
     from semantic_filter import _kernels
     from semantic_filter.ggcm import _intensity_table, _padded_and_corners, split_bounds
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -69,18 +70,37 @@ class RunResult:
         return len(self.trajectory)
 
     def summary(self) -> str:
-        """One line: frames posed, speed, ATE when known."""
+        """One line: frames posed and why the others were not, keyframes, speed, ATE when known.
+
+        ``KITTI/07 [none]: 156/160 frames posed (4 before initialization), 35 keyframes,
+        12.3 frames/s, ATE RMSE 0.283 m (sim3-aligned)``
+        """
+        why = ", ".join(f"{n} {_UNPOSED[state]}" for state, n in self.unposed().items() if n)
         text = (
-            f"{self.sequence} [{self.filter}]: {self.n_posed}/{len(self.frames)} frames posed, "
-            f"{len(self.keyframes)} keyframes, {self.fps:.1f} frames/s"
+            f"{self.sequence} [{self.filter}]: {self.n_posed}/{len(self.frames)} frames posed"
+            + (f" ({why})" if why else "")
+            + f", {len(self.keyframes)} keyframes, {self.fps:.1f} frames/s"
         )
         if self.counts.get("reinitializations"):
             text += f", {self.counts['reinitializations']} reinitializations"
         if self.ate is not None:
-            text += f", ATE RMSE {self.ate.rmse:.3f} (Sim3)"
+            text += f", ATE RMSE {self.ate.rmse:.3f} m ({self.ate.align}-aligned)"
         if self.partial:
             text += " (partial)"
         return text
+
+    def unposed(self) -> dict[str, int]:
+        """Frames without a pose, by their state (``NOT_INITIALIZED``, ``LOST``, ``SKIPPED``)."""
+        times = np.array([rec["timestamp"] for rec in self.frames], np.float64)
+        posed = np.isin(times, self.trajectory.timestamps)
+        out = dict.fromkeys(_UNPOSED, 0)
+        for rec, has_pose in zip(self.frames, posed, strict=True):
+            if not has_pose:
+                out[rec["state"] if rec["state"] in out else "LOST"] += 1
+        return out
+
+
+_UNPOSED = {"NOT_INITIALIZED": "before initialization", "LOST": "lost", "SKIPPED": "unreadable"}
 
 
 def resolve_config(config: Any) -> cfg.VOConfig:
@@ -258,7 +278,7 @@ class _RunState:
 
         from .odometry import prepared_frames
 
-        bar = tqdm(total=self.n_total, disable=not progress, unit="frame", dynamic_ncols=True,
+        bar = tqdm(total=self.n_total, disable=not progress or not sys.stderr.isatty(), unit="frame", dynamic_ncols=True,
                    desc=self.sequence.name)
         start = time.perf_counter()
         frames = prepared_frames(self.vo, self.sequence.frame, range(self.n_total),

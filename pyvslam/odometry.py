@@ -49,7 +49,7 @@ from .mapping.keyframes import (
 )
 from .mapping.map import Keyframe, Map, invert
 from .mapping.triangulation import triangulate_pair
-from .types import Frame, Keypoints, TrackState, Trajectory
+from .types import Frame, KeypointDetail, Keypoints, TrackState, Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -74,27 +74,6 @@ class FrameResult:
     timings_ms: dict[str, float]  # keys: detect, filter, track, map, ba
     filter_stats: dict | None
     detail: KeypointDetail | None = None  # only with VisualOdometry(record_keypoints=True)
-
-
-@dataclass(frozen=True)
-class KeypointDetail:
-    """What became of each keypoint of one frame (for the viewer; see ``record_keypoints``).
-
-    Attributes:
-        points_xy: (N, 2) float32 pixels of the keypoints the filter kept (as detected).
-        fate: (N,) uint8 per kept keypoint, one of :data:`FATES` (index = code).
-        dropped_xy: (M, 2) float32 pixels of the keypoints the filter dropped.
-        dropped_class: (M,) int64 the filter's class of each dropped keypoint (its
-            ``classify``), -1 when the filter has none.
-    """
-
-    points_xy: np.ndarray
-    fate: np.ndarray
-    dropped_xy: np.ndarray
-    dropped_class: np.ndarray
-
-
-FATES = ("unmatched", "inlier", "outlier", "new")  # KeypointDetail.fate codes 0..3
 
 
 @dataclass(frozen=True)

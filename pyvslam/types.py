@@ -25,6 +25,9 @@ class TrackState(enum.IntEnum):
     REINITIALIZED = 4  # a new map was started after a loss (a break in the trajectory)
     SKIPPED = 5  # the frame could not be read (corrupt image); counted, not fatal
 
+    def __str__(self) -> str:  # an IntEnum prints its number; a person reads the name
+        return self.name
+
 
 @dataclass(frozen=True)
 class Frame:
@@ -65,7 +68,9 @@ class Keypoints:
         n = len(self.points_xy)
         for name in ("sizes", "octaves", "angles", "responses", "descriptors"):
             if len(getattr(self, name)) != n:
-                raise ValueError(f"Keypoints.{name} has {len(getattr(self, name))} rows, expected {n}")
+                raise ValueError(
+                    f"Keypoints.{name} has {len(getattr(self, name))} rows, expected {n}"
+                )
 
     def __len__(self) -> int:
         return len(self.points_xy)
@@ -136,3 +141,26 @@ class Trajectory:
         if len(self) < 2:
             return 0.0
         return float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())
+
+
+@dataclass(frozen=True)
+class KeypointDetail:
+    """What became of each keypoint of one frame, for the viewer.
+
+    Filled by ``VisualOdometry(record_keypoints=True)`` in ``FrameResult.detail``.
+
+    Attributes:
+        points_xy: (N, 2) float32 pixels of the keypoints the filter kept (as detected).
+        fate: (N,) uint8 per kept keypoint, one of :data:`FATES` (index = code).
+        dropped_xy: (M, 2) float32 pixels of the keypoints the filter dropped.
+        dropped_class: (M,) int64 the filter's class of each dropped keypoint (its
+            ``classify``), -1 when the filter has none.
+    """
+
+    points_xy: np.ndarray
+    fate: np.ndarray
+    dropped_xy: np.ndarray
+    dropped_class: np.ndarray
+
+
+FATES = ("unmatched", "inlier", "outlier", "new")  # KeypointDetail.fate codes 0..3

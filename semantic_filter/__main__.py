@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from .ggcm import GgcmError
-from .patches import PAPER_TABLE2, collect_patches, format_ratio_table
+from .patches import PAPER_TABLE2, collect_patches, format_ratio_table, progress_bar
 
 
 def _open(args: argparse.Namespace):
@@ -23,7 +23,7 @@ def _open(args: argparse.Namespace):
 
 def _patches(args: argparse.Namespace) -> int:
     seq = _open(args)
-    frames = ((f.index, f.image) for f in seq)
+    frames = ((f.index, f.image) for f in progress_bar(seq, f"patches {args.seq}"))
     ps = collect_patches(
         frames, every=args.every, n=args.n, l=args.l, th=args.th, n_features=args.n_features
     )
@@ -43,13 +43,21 @@ def _show(args: argparse.Namespace) -> int:
     if args.image:
         import cv2
 
+        keypoints = None  # plain ORB: an image has no odometry
         image = cv2.imread(args.image, cv2.IMREAD_COLOR)
         if image is None:
             raise GgcmError(f"{args.image}: not found or not an image")
         what = Path(args.image).name
     elif args.seq:
-        image = _open(args).frame(args.frame).image
+        from pyvslam.odometry import VisualOdometry  # the public per-frame API
+
+        seq = _open(args)
+        frame = seq.frame(args.frame)
+        image = frame.image
         what = f"{args.seq} frame {args.frame}"
+        # the keypoints a run of the odometry hands its filter (repeated texture left out)
+        kps = VisualOdometry(seq.camera).prepare(frame).keypoints
+        keypoints = (kps.points_xy, kps.sizes)
     else:
         raise GgcmError("show needs --image IMG or --seq NAME [--frame I]")
     drop = [int(c) for c in args.classes.split(",")] if args.classes else None
@@ -61,6 +69,7 @@ def _show(args: argparse.Namespace) -> int:
         th=args.th,
         n=args.n,
         title=f"{what}: GGCM-E classes (l={args.l}, th={args.th}, n={args.n})",
+        keypoints=keypoints,
     )
     print(
         f"{what}: class counts {stats['class_counts']}, dropped {stats['dropped']}; wrote {args.out}"

@@ -164,6 +164,23 @@ def inlier_points(first: np.ndarray, second: np.ndarray, n_features: int = 2000)
     return pts1[mask.ravel().astype(bool)]
 
 
+def progress_bar(frames, desc: str):
+    """``frames`` (a sequence with a length) with a progress bar on a terminal, and no bar
+    when stderr is not one (a log file must not fill with bars)."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(
+        frames,
+        total=len(frames),
+        desc=desc,
+        unit="frame",
+        dynamic_ncols=True,
+        disable=not sys.stderr.isatty(),
+    )
+
+
 def collect_patches(
     frames: Iterable[tuple[int, np.ndarray]],
     every: int = 1,

@@ -39,15 +39,18 @@ def show_classes(
     n: int = 33,
     n_features: int = 2000,
     title: str | None = None,
+    keypoints: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict:
-    """Detect ORB keypoints, classify their patches and draw them into a PNG.
+    """Classify keypoints' patches and draw them into a PNG.
 
     Args:
         image: (H, W) uint8 gray or BGR.
         out: the PNG to write.
         drop: the classes a GgcmFilter would drop (crossed out); None = the top class.
-        l, th, n: GGCM-E parameters; n_features: ORB keypoints to detect.
+        l, th, n: GGCM-E parameters; n_features: ORB keypoints to detect without ``keypoints``.
         title: a line above the picture.
+        keypoints: ``(points_xy (N, 2) float32 pixels, sizes (N,) float32)`` to draw, e.g. the
+            ones a VO hands its filter; None detects ``n_features`` plain ORB keypoints.
 
     Returns:
         the filter's stats for this image: ``{"class_counts": [...], "dropped": int}``.
@@ -59,10 +62,12 @@ def show_classes(
 
     gray = as_gray(image)
     flt = GgcmFilter(drop, l=l, th=th, n=n)
-    kps = cv2.ORB_create(n_features).detect(gray, None)
-    pts = np.float32([k.pt for k in kps]).reshape(-1, 2)
+    if keypoints is None:
+        kps = cv2.ORB_create(n_features).detect(gray, None)
+        keypoints = (np.float32([k.pt for k in kps]).reshape(-1, 2), np.float32([k.size for k in kps]))
+    pts, sizes = keypoints
     cls = flt.classify(gray, pts)
-    dropped = ~flt.keep(gray, pts, np.float32([k.size for k in kps]))
+    dropped = ~flt.keep(gray, pts, sizes)
     top = class_count(l)
     colours = plt.get_cmap("viridis")(np.linspace(0, 1, top + 1))
     colours[0] = (0.6, 0.6, 0.6, 1.0)  # class 0 in grey: it is not one of the texture classes

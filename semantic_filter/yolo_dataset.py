@@ -380,5 +380,11 @@ def export_dataset(
     opened = [open_sequence(s, data_root=data_root) for s in seqs]
     opened += [open_sequence(str(d)) for d in synth]
     names = list(seqs) + [f"synth_{Path(d).name}" for d in synth]
-    sources = [(nm, ((f.index, f.image) for f in sq)) for nm, sq in zip(names, opened)]
+    from .patches import progress_bar
+
+    def frames_of(name: str, seq) -> Iterable[tuple[int, np.ndarray]]:  # its bar when it starts
+        for f in progress_bar(seq, f"dataset {name}"):
+            yield f.index, f.image
+
+    sources = [(nm, frames_of(nm, sq)) for nm, sq in zip(names, opened)]
     return build_dataset(sources, out, **options)

@@ -163,8 +163,8 @@ def test_opencv_threads_do_not_change_the_trajectory(kitti06):
 
 
 def test_ggcm_with_a_detection_mask_tracks_kitti06(kitti06):
-    """th = 0.1, budget moved off the dropped cells: 0.067 m median over 11 seeds, none 0.088 m
-    (RESULTS.md, session 6). Here: every frame tracked, a bound on the ATE, and the detection
+    """th = 0.1, budget moved off the dropped cells: 0.095 m median over 11 seeds, none 0.106 m
+    (benchmarks/RESULTS.md, "KITTI: none against ggcm:th=0.1"). Here: every frame tracked, a bound on the ATE, and the detection
     mask doing its work (``keep`` finds few keypoints left to drop)."""
     from pyvslam.config import VOConfig, override
     from pyvslam.evaluation import evaluate

@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -239,7 +240,7 @@ def _run_pending(root: Path, plan: Plan, all_jobs: list[Job],
     payloads = [job_payload(all_jobs[i], plan, root) for i in todo]
     index_of = {p["folder"]: i for p, i in zip(payloads, todo)}
     fn = functools.partial(execute_job, run_fn=run_fn)
-    bar = tqdm(total=len(all_jobs), initial=len(all_jobs) - len(todo), disable=not progress,
+    bar = tqdm(total=len(all_jobs), initial=len(all_jobs) - len(todo), disable=not progress or not sys.stderr.isatty(),
                unit="run", desc="ablation", dynamic_ncols=True)
     try:
         with _sigterm_as_interrupt():  # a SIGTERM stops the ablation the same clean way as Ctrl-C

@@ -59,5 +59,16 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from ..evaluation.plots import save_plots
 
-        save_plots(result, args.plot, title=f"{args.est}")  # logs each path it writes
+        save_plots(result, args.plot, title=_sequence_title(args.gt))  # logs each path written
     return 0
+
+
+def _sequence_title(gt: str) -> str:
+    """The sequence a ground-truth file belongs to, for plot titles (not its path):
+    ``.../TUM/<seq>/groundtruth.txt`` -> ``<seq>``, ``.../KITTI/poses/07.txt`` -> ``KITTI 07``."""
+    from pathlib import Path
+
+    path = Path(gt)
+    if path.parent.name == "poses":
+        return f"{path.parent.parent.name or 'KITTI'} {path.stem}".strip()
+    return path.parent.name if path.stem == "groundtruth" and path.parent.name else path.stem

@@ -68,6 +68,6 @@ def main(args: argparse.Namespace) -> int:
     )
     print(result.summary())
     if result.ate is not None:
-        print(f"ATE (Sim3) {result.ate.summary()}")
+        print(result.ate.summary())
     print(f"results: {result.out_dir}")
     return 0

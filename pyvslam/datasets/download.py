@@ -15,6 +15,7 @@ import http.client
 import logging
 import os
 import shutil
+import sys
 import tarfile
 import tempfile
 import urllib.error
@@ -168,7 +169,7 @@ def _stream(
         unit_scale=True,
         unit_divisor=1024,
         desc=part.name.removesuffix(".part"),
-        disable=not progress,
+        disable=not progress or not sys.stderr.isatty(),
     )
     try:
         with open(part, mode) as out, bar:

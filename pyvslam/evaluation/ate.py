@@ -100,12 +100,15 @@ class AteResult:
         return out
 
     def summary(self) -> str:
-        """One line: ``ATE rmse 2.123 m (mean .., median .., std .., max .., min ..), ...``."""
+        """One line: ``ATE (sim3-aligned, 96 poses): rmse 0.2477 m, mean ..; scale ..; RPE ..``.
+
+        Lengths are in the ground truth's unit (metres for TUM and KITTI).
+        """
         return (
-            f"ATE ({self.align}) rmse {self.rmse:.4f} mean {self.mean:.4f} "
-            f"median {self.median:.4f} std {self.std:.4f} max {self.max:.4f} "
-            f"min {self.min:.4f} over {self.n_matched} poses; scale {self.scale:.4f}; "
-            f"RPE(1 frame) rmse {self.rpe_rmse:.4f} mean {self.rpe_mean:.4f}"
+            f"ATE ({self.align}-aligned, {self.n_matched} poses): rmse {self.rmse:.4f} m, "
+            f"mean {self.mean:.4f}, median {self.median:.4f}, std {self.std:.4f}, "
+            f"max {self.max:.4f}, min {self.min:.4f}; scale {self.scale:.4f}; "
+            f"RPE over 1 frame: rmse {self.rpe_rmse:.4f} m, mean {self.rpe_mean:.4f}"
         )
 
 

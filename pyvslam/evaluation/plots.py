@@ -33,6 +33,16 @@ def plane_axes(positions: np.ndarray) -> tuple[int, int]:
     return int(first), int(second)
 
 
+def gaps_as_breaks(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, values)`` with a NaN after each gap longer than 1.5 frame steps (the median step),
+    so a line plot draws no line across frames that were not posed."""
+    if len(t) < 3:
+        return t, values
+    step = float(np.median(np.diff(t)))
+    cut = np.flatnonzero(np.diff(t) > 1.5 * step) + 1
+    return np.insert(t.astype(float), cut, np.nan), np.insert(values.astype(float), cut, np.nan)
+
+
 def save_plots(result: AteResult, out_dir: str | os.PathLike, title: str = "") -> list[Path]:
     """Write ``trajectory.png`` and ``ate_over_time.png`` into ``out_dir``.
 
@@ -92,10 +102,10 @@ def _draw_trajectory(figure_class, result: AteResult, title: str):
 
 def _draw_errors(figure_class, result: AteResult, title: str):
     """Translation error of each matched pose against time since the first match."""
-    t = result.timestamps - result.timestamps[0]
+    t, errors = gaps_as_breaks(result.timestamps - result.timestamps[0], result.errors)
     fig = figure_class(figsize=(6.4, 3.6))
     ax = fig.add_subplot()
-    ax.plot(t, result.errors, "-", color="tab:red", label="translation error")
+    ax.plot(t, errors, "-", color="tab:red", label="translation error")
     ax.axhline(
         result.rmse, color="k", linestyle="--", linewidth=1, label=f"RMSE {result.rmse:.3f} m"
     )

@@ -16,6 +16,9 @@ Nothing of this runs, or is imported, in a run without ``--viz`` or ``--rrd``.
 from __future__ import annotations
 
 import io as _io
+import logging
+import queue
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +28,8 @@ import numpy as np
 from .rerun_log import FATES, STAGES, Recording
 
 JPEG_QUALITY = 80
+
+log = logging.getLogger(__name__)
 
 
 def frame_scalars(record: dict[str, Any]) -> dict[str, float]:
@@ -95,6 +100,10 @@ class FrameLog:
 class LiveViewer:
     """Streams a run to rerun frame by frame and keeps what ``frames.npz`` needs.
 
+    The tracking thread only hands each frame's arrays over; a worker thread encodes the image
+    and talks to rerun (JPEG encoding and rerun's serialization are most of the cost), so a
+    recorded run slows down as little as possible.
+
     Args:
         label: the run's label in the viewer (its filter's name).
         camera: the sequence's camera (intrinsics and image size).
@@ -107,29 +116,56 @@ class LiveViewer:
         self.rec.camera(label, camera.K, (camera.width, camera.height))
         self.frames = FrameLog()
         self._path: list[np.ndarray] = []
+        self._queue: queue.Queue = queue.Queue(maxsize=8)  # bounded: memory stays flat
+        self._worker = threading.Thread(target=self._drain, name="pyvslam-viz", daemon=True)
+        self._worker.start()
 
     def frame(self, prepared: Any, result: Any, record: dict[str, Any], vo: Any) -> None:
         """Log one processed frame: ``prepared`` from the front end, ``result`` its
-        :class:`~pyvslam.odometry.FrameResult`, ``record`` its run.json record."""
-        run, rec = self.label, self.rec
-        rec.set_frame(record["index"])
-        rec.scalars(run, frame_scalars(record))
+        :class:`~pyvslam.odometry.FrameResult` (both None for a skipped frame), ``record`` its
+        run.json record; ``vo`` the odometry (its keyframes and map, read here)."""
         self.frames.add(record["index"], getattr(result, "detail", None))
-        if result is None:
+        item: dict[str, Any] = {"index": record["index"], "scalars": frame_scalars(record)}
+        if result is not None:
+            item.update(image=prepared.frame.image, detail=result.detail)
+            if result.T_world_cam is not None:
+                item["pose"] = result.T_world_cam
+                self._path.append(result.T_world_cam[:3, 3])
+                item["path"] = np.asarray(self._path)
+            if result.is_keyframe:  # read now: the map changes while the worker logs
+                item["keyframes"] = vo.keyframe_trajectory().T_world_cam[:, :3, 3]
+                item["map"] = vo.surviving_points()
+        self._queue.put(item)
+
+    def _drain(self) -> None:
+        while (item := self._queue.get()) is not None:
+            try:
+                self._log(item)
+            except Exception:  # the viewer must never stop the run
+                log.exception("viewer: frame %d not logged", item["index"])
+
+    def _log(self, item: dict[str, Any]) -> None:
+        run, rec = self.label, self.rec
+        rec.set_frame(item["index"])
+        rec.scalars(run, item["scalars"])
+        if "image" not in item:
             return
-        rec.image(run, jpeg(prepared.frame.image))
-        d = result.detail
+        rec.image(run, jpeg(item["image"]))
+        d = item["detail"]
         rec.keypoints(run, d.points_xy, d.fate, d.dropped_xy, d.dropped_class)
-        if result.T_world_cam is not None:
-            rec.pose(run, result.T_world_cam)
-            self._path.append(result.T_world_cam[:3, 3])
-            rec.path_so_far(run, np.asarray(self._path))
-        if result.is_keyframe:
-            rec.keyframes(run, vo.keyframe_trajectory().T_world_cam[:, :3, 3])
-            rec.map_points(run, vo.surviving_points())
+        if "pose" in item:
+            rec.pose(run, item["pose"])
+            rec.path_so_far(run, item["path"])
+        if "keyframes" in item:
+            rec.keyframes(run, item["keyframes"])
+            rec.map_points(run, item["map"])
 
     def finish(self, result: Any, map_xyz: np.ndarray) -> None:
         """The final trajectory, keyframes and map (N, 3); the ground truth aligned to them."""
+        if not self._worker.is_alive():  # finished already (a run that failed while finishing)
+            return
+        self._queue.put(None)
+        self._worker.join()
         run, rec = self.label, self.rec
         rec.set_frame(result.frames[-1]["index"] if result.frames else 0)
         if len(result.trajectory):

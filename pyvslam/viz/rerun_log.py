@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..odometry import STAGES
+from ..types import FATES
 
 INSTALL_HINT = 'the viewer needs rerun: pip install "pyvslam[viz]"'
 TIMELINE = "frame"
-FATES = ("unmatched", "inlier", "outlier", "new")  # as odometry.FATES, codes 0..3
 FATE_COLORS = {  # RGB
     "unmatched": (150, 150, 150),
     "inlier": (40, 200, 60),
@@ -39,7 +40,6 @@ FATE_COLORS = {  # RGB
 DROPPED_COLOR = (255, 170, 0)
 NO_CLASS = 255  # the class id of a drop by a filter without classes
 COUNTS = ("keypoints", "kept", "dropped", "repeated", "matches", "inliers", "map_points")
-STAGES = ("detect", "filter", "track", "map", "ba")
 GROUND_TRUTH = "world/ground_truth"
 
 

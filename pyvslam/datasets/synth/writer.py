@@ -10,6 +10,7 @@ import json
 import logging
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -128,7 +129,12 @@ def _write_frames(
     dense = np.array([p.dense for p in renderer.scene.planes] + [False])  # index -1: sky
     shading = _vignette(renderer.camera)
     phase = float(np.random.default_rng([seed, 99]).uniform(0, 2 * np.pi))
-    for i in tqdm(range(len(path)), desc=f"synth {name}", disable=not progress, unit="frame"):
+    for i in tqdm(
+        range(len(path)),
+        desc=f"synth {name}",
+        disable=not progress or not sys.stderr.isatty(),
+        unit="frame",
+    ):
         view = renderer.render(path.T_world_cam[i])
         gain = 1.0 + 0.04 * np.sin(2 * np.pi * i / 150.0 + phase)  # slow exposure drift
         noise = np.random.default_rng([seed, 100, i]).normal(0.0, NOISE_SIGMA, view.image.shape)
