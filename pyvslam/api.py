@@ -278,8 +278,9 @@ class _RunState:
 
         from .odometry import prepared_frames
 
-        bar = tqdm(total=self.n_total, disable=not progress or not sys.stderr.isatty(), unit="frame", dynamic_ncols=True,
-                   desc=self.sequence.name)
+        # in a log file (stderr not a terminal) one redraw a second, not one a frame
+        bar = tqdm(total=self.n_total, disable=not progress, unit="frame", dynamic_ncols=True,
+                   desc=self.sequence.name, mininterval=0.1 if sys.stderr.isatty() else 1.0)
         start = time.perf_counter()
         frames = prepared_frames(self.vo, self.sequence.frame, range(self.n_total),
                                  threaded=self.config.features.frontend_thread)

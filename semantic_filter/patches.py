@@ -165,8 +165,8 @@ def inlier_points(first: np.ndarray, second: np.ndarray, n_features: int = 2000)
 
 
 def progress_bar(frames, desc: str):
-    """``frames`` (a sequence with a length) with a progress bar on a terminal, and no bar
-    when stderr is not one (a log file must not fill with bars)."""
+    """``frames`` (a sequence with a length) with a progress bar; when stderr is not a terminal
+    (a log file) the bar is redrawn once a second, not once a frame."""
     import sys
 
     from tqdm import tqdm
@@ -177,7 +177,7 @@ def progress_bar(frames, desc: str):
         desc=desc,
         unit="frame",
         dynamic_ncols=True,
-        disable=not sys.stderr.isatty(),
+        mininterval=0.1 if sys.stderr.isatty() else 1.0,
     )
 
 

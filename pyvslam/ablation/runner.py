@@ -240,8 +240,9 @@ def _run_pending(root: Path, plan: Plan, all_jobs: list[Job],
     payloads = [job_payload(all_jobs[i], plan, root) for i in todo]
     index_of = {p["folder"]: i for p, i in zip(payloads, todo)}
     fn = functools.partial(execute_job, run_fn=run_fn)
-    bar = tqdm(total=len(all_jobs), initial=len(all_jobs) - len(todo), disable=not progress or not sys.stderr.isatty(),
-               unit="run", desc="ablation", dynamic_ncols=True)
+    bar = tqdm(total=len(all_jobs), initial=len(all_jobs) - len(todo), disable=not progress,
+               unit="run", desc="ablation", dynamic_ncols=True,
+               mininterval=0.1 if sys.stderr.isatty() else 1.0)  # a log file: once a second
     try:
         with _sigterm_as_interrupt():  # a SIGTERM stops the ablation the same clean way as Ctrl-C
             _drain(root, execute(payloads, fn, executor=executor, jobs=jobs, address=address),

@@ -169,7 +169,8 @@ def _stream(
         unit_scale=True,
         unit_divisor=1024,
         desc=part.name.removesuffix(".part"),
-        disable=not progress or not sys.stderr.isatty(),
+        disable=not progress,
+        mininterval=0.1 if sys.stderr.isatty() else 1.0,  # a log file: one redraw a second
     )
     try:
         with open(part, mode) as out, bar:

@@ -129,12 +129,10 @@ def _write_frames(
     dense = np.array([p.dense for p in renderer.scene.planes] + [False])  # index -1: sky
     shading = _vignette(renderer.camera)
     phase = float(np.random.default_rng([seed, 99]).uniform(0, 2 * np.pi))
-    for i in tqdm(
-        range(len(path)),
-        desc=f"synth {name}",
-        disable=not progress or not sys.stderr.isatty(),
-        unit="frame",
-    ):
+    redraw_s = 0.1 if sys.stderr.isatty() else 1.0  # a log file: one redraw a second
+    frames = tqdm(range(len(path)), desc=f"synth {name}", disable=not progress, unit="frame",
+                  mininterval=redraw_s)
+    for i in frames:
         view = renderer.render(path.T_world_cam[i])
         gain = 1.0 + 0.04 * np.sin(2 * np.pi * i / 150.0 + phase)  # slow exposure drift
         noise = np.random.default_rng([seed, 100, i]).normal(0.0, NOISE_SIGMA, view.image.shape)
