@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -69,20 +70,39 @@ class RunResult:
         return len(self.trajectory)
 
     def summary(self) -> str:
-        """One line: frames posed, speed, ATE when known."""
+        """One line: frames posed and why the others were not, keyframes, speed, ATE when known.
+
+        ``KITTI/07 [none]: 156/160 frames posed (4 before initialization), 35 keyframes,
+        12.3 frames/s, ATE RMSE 0.283 m (sim3-aligned)``
+        """
+        why = ", ".join(f"{n} {_UNPOSED[state]}" for state, n in self.unposed().items() if n)
         text = (
-            f"{self.sequence} [{self.filter}]: {self.n_posed}/{len(self.frames)} frames posed, "
-            f"{len(self.keyframes)} keyframes, {self.fps:.1f} frames/s"
+            f"{self.sequence} [{self.filter}]: {self.n_posed}/{len(self.frames)} frames posed"
+            + (f" ({why})" if why else "")
+            + f", {len(self.keyframes)} keyframes, {self.fps:.1f} frames/s"
         )
         if self.counts.get("reinitializations"):
             text += f", {self.counts['reinitializations']} reinitializations"
         if self.ate is not None:
             n_seg = max(len(self.ate.segments), 1)
-            text += f", ATE RMSE {self.ate.rmse:.3f} (Sim3"
+            text += f", ATE RMSE {self.ate.rmse:.3f} m ({self.ate.align}-aligned"
             text += f", {n_seg} segments each aligned, pooled)" if n_seg > 1 else ")"
         if self.partial:
             text += " (partial)"
         return text
+
+    def unposed(self) -> dict[str, int]:
+        """Frames without a pose, by their state (``NOT_INITIALIZED``, ``LOST``, ``SKIPPED``)."""
+        times = np.array([rec["timestamp"] for rec in self.frames], np.float64)
+        posed = np.isin(times, self.trajectory.timestamps)
+        out = dict.fromkeys(_UNPOSED, 0)
+        for rec, has_pose in zip(self.frames, posed, strict=True):
+            if not has_pose:
+                out[rec["state"] if rec["state"] in out else "LOST"] += 1
+        return out
+
+
+_UNPOSED = {"NOT_INITIALIZED": "before initialization", "LOST": "lost", "SKIPPED": "unreadable"}
 
 
 def resolve_config(config: Any) -> cfg.VOConfig:
@@ -145,9 +165,21 @@ def _frame_record(res: Any) -> dict[str, Any]:
 
 
 def _skipped_record(index: int, timestamp: float, error: str) -> dict[str, Any]:
-    return {"index": index, "timestamp": timestamp, "state": TrackState.SKIPPED.name,
-            "keypoints": 0, "kept": 0, "repeated": 0, "matches": 0, "inliers": 0, "map_points": 0,
-            "keyframe": False, "timings_ms": {}, "filter_stats": None, "error": error}
+    return {
+        "index": index,
+        "timestamp": timestamp,
+        "state": TrackState.SKIPPED.name,
+        "keypoints": 0,
+        "kept": 0,
+        "repeated": 0,
+        "matches": 0,
+        "inliers": 0,
+        "map_points": 0,
+        "keyframe": False,
+        "timings_ms": {},
+        "filter_stats": None,
+        "error": error,
+    }
 
 
 def map_segments(
@@ -189,6 +221,8 @@ def run(
     evaluate: bool = True,
     max_frames: int | None = None,
     progress: bool = False,
+    viz: bool = False,
+    rrd: str | Path | None = None,
 ) -> RunResult:
     """Run the monocular odometry over one sequence.
 
@@ -207,6 +241,9 @@ def run(
         evaluate: compute the ATE when the sequence has ground truth.
         max_frames: stop after this many frames (the run is then not partial).
         progress: show a progress bar.
+        viz: stream the run to a rerun viewer it starts (the ``viz`` extra).
+        rrd: write the same recording to this ``.rrd`` file. With ``viz`` or ``rrd`` the
+            results folder also gets ``frames.npz`` (keypoints and their fates, for ``view``).
     Returns:
         A :class:`RunResult`.
     """
@@ -227,9 +264,29 @@ def run(
         folder = claim(path, overwrite=overwrite)
     n_total = len(sequence) if max_frames is None else min(len(sequence), max_frames)
     cv2.setRNGSeed(seed)
-    vo = VisualOdometry(sequence.camera, vo_config, keypoint_filter=flt, seed=seed)
-    state = _RunState(sequence=sequence, filter_name=fname, vo=vo, config=vo_config, seed=seed,
-                      folder=folder, n_total=n_total, evaluate=evaluate)
+    viewer = None
+    if viz or rrd is not None:
+        from .viz.live import LiveViewer
+
+        viewer = LiveViewer(fname, sequence.camera, spawn=viz, rrd=rrd)
+    vo = VisualOdometry(
+        sequence.camera,
+        vo_config,
+        keypoint_filter=flt,
+        seed=seed,
+        record_keypoints=viewer is not None,
+    )
+    state = _RunState(
+        sequence=sequence,
+        filter_name=fname,
+        vo=vo,
+        config=vo_config,
+        seed=seed,
+        folder=folder,
+        n_total=n_total,
+        evaluate=evaluate,
+    )
+    state.viewer = viewer
     try:
         with _sigterm_as_interrupt():
             state.process_all(progress)
@@ -255,32 +312,58 @@ def run(
 class _RunState:
     """The loop over frames and the writing of results, kept out of :func:`run`'s signature."""
 
-    def __init__(self, *, sequence: Any, filter_name: str, vo: Any, config: cfg.VOConfig,
-                 seed: int, folder: Any, n_total: int, evaluate: bool) -> None:
+    def __init__(
+        self,
+        *,
+        sequence: Any,
+        filter_name: str,
+        vo: Any,
+        config: cfg.VOConfig,
+        seed: int,
+        folder: Any,
+        n_total: int,
+        evaluate: bool,
+    ) -> None:
         self.sequence, self.filter_name, self.vo = sequence, filter_name, vo
         self.config, self.seed, self.folder = config, seed, folder
         self.n_total, self.do_evaluate = n_total, evaluate
         self.records: list[dict[str, Any]] = []
         self.seconds = 0.0
         self.result: RunResult | None = None
+        self.viewer: Any = None  # viz.live.LiveViewer with --viz/--rrd
 
     def process_all(self, progress: bool) -> None:
         from tqdm import tqdm
 
         from .odometry import prepared_frames
 
-        bar = tqdm(total=self.n_total, disable=not progress, unit="frame", dynamic_ncols=True,
-                   desc=self.sequence.name)
+        # in a log file (stderr not a terminal) one redraw a second, not one a frame
+        bar = tqdm(
+            total=self.n_total,
+            disable=not progress,
+            unit="frame",
+            dynamic_ncols=True,
+            desc=self.sequence.name,
+            mininterval=0.1 if sys.stderr.isatty() else 1.0,
+        )
         start = time.perf_counter()
-        frames = prepared_frames(self.vo, self.sequence.frame, range(self.n_total),
-                                 threaded=self.config.features.frontend_thread)
+        frames = prepared_frames(
+            self.vo,
+            self.sequence.frame,
+            range(self.n_total),
+            threaded=self.config.features.frontend_thread,
+        )
         try:
             for index, prepared in frames:
                 self._process_one(index, prepared)
                 self.seconds = time.perf_counter() - start
                 last = self.records[-1]
-                bar.set_postfix(fps=f"{len(self.records) / max(self.seconds, 1e-9):.1f}",
-                                state=last["state"], map=last["map_points"], refresh=False)
+                bar.set_postfix(
+                    fps=f"{len(self.records) / max(self.seconds, 1e-9):.1f}",
+                    state=last["state"],
+                    map=last["map_points"],
+                    refresh=False,
+                )
                 bar.update(1)
                 if self.folder is not None and (index + 1) % CHECKPOINT_EVERY == 0:
                     self.write(partial=True, with_eval=False)
@@ -294,8 +377,13 @@ class _RunState:
             log.warning("skipping frame %d: %s", index, prepared)
             ts = float(self.sequence.timestamps[index])
             self.records.append(_skipped_record(index, ts, str(prepared)))
+            if self.viewer is not None:
+                self.viewer.frame(None, None, self.records[-1], self.vo)
             return
-        self.records.append(_frame_record(self.vo.process(prepared)))
+        res = self.vo.process(prepared)
+        self.records.append(_frame_record(res))
+        if self.viewer is not None:
+            self.viewer.frame(prepared, res, self.records[-1], self.vo)
 
     def counts(self) -> dict[str, int]:
         out = {state.name: 0 for state in TrackState}
@@ -316,13 +404,22 @@ class _RunState:
         if self.do_evaluate and gt is not None and len(traj) >= 3:
             ate = self._evaluate(traj, gt)
         self.result = RunResult(
-            sequence=self.sequence.name, filter=self.filter_name, trajectory=traj,
-            keyframes=kfs, frames=self.records, counts=self.counts(), ate=ate,
-            out_dir=self.folder.path if self.folder is not None else None, partial=partial,
-            seconds=self.seconds, breaks=list(getattr(self.vo, "breaks", [])),
+            sequence=self.sequence.name,
+            filter=self.filter_name,
+            trajectory=traj,
+            keyframes=kfs,
+            frames=self.records,
+            counts=self.counts(),
+            ate=ate,
+            out_dir=self.folder.path if self.folder is not None else None,
+            partial=partial,
+            seconds=self.seconds,
+            breaks=list(getattr(self.vo, "breaks", [])),
         )
         if self.folder is not None:
             self.write(partial=partial, with_eval=True)
+        if self.viewer is not None:
+            self.viewer.finish(self.result, self.vo.surviving_points())
         return self.result
 
     def _finish_vo(self, partial: bool) -> None:
@@ -359,28 +456,33 @@ class _RunState:
         if getattr(self.sequence, "family", "") == "KITTI":
             io.write_kitti(f.file("trajectory.kitti"), traj)
         io.write_tum(f.file("keyframes.tum"), self.vo.keyframe_trajectory())
-        io.write_ply(f.file("map.ply"), np.asarray(self.vo.map_points(), dtype=np.float64))
+        io.write_ply(f.file("map.ply"), np.asarray(self.vo.surviving_points(), np.float64))
+        if self.viewer is not None:
+            self.viewer.frames.write(f.file("frames.npz"))
         result = self.result if with_eval else None
         ate = result.ate if result is not None else None
         if ate is not None:
             io.write_json(f.file("ate.json"), ate.as_dict())
-        io.write_json(f.file("run.json"), {
-            "sequence": self.sequence.name,
-            "filter": self.filter_name,
-            "seed": self.seed,
-            "partial": partial,
-            "frames_total": len(self.sequence),
-            "frames_processed": len(self.records),
-            "frames_posed": len(traj),
-            "seconds": round(self.seconds, 3),
-            "fps": round(len(self.records) / self.seconds, 3) if self.seconds > 0 else 0.0,
-            "counts": self.counts(),
-            "breaks": list(getattr(self.vo, "breaks", [])),
-            "ate": ate.as_dict() if ate is not None else None,
-            "config": cfg.to_dict(self.config),
-            "versions": versions(),
-            "frames": self.records,
-        })
+        io.write_json(
+            f.file("run.json"),
+            {
+                "sequence": self.sequence.name,
+                "filter": self.filter_name,
+                "seed": self.seed,
+                "partial": partial,
+                "frames_total": len(self.sequence),
+                "frames_processed": len(self.records),
+                "frames_posed": len(traj),
+                "seconds": round(self.seconds, 3),
+                "fps": round(len(self.records) / self.seconds, 3) if self.seconds > 0 else 0.0,
+                "counts": self.counts(),
+                "breaks": list(getattr(self.vo, "breaks", [])),
+                "ate": ate.as_dict() if ate is not None else None,
+                "config": cfg.to_dict(self.config),
+                "versions": versions(),
+                "frames": self.records,
+            },
+        )
         if ate is not None:
             # Plots last: drawing is the slowest part (matplotlib), and an interrupt that lands
             # there must find the trajectory and run.json already written and in agreement.

@@ -34,7 +34,7 @@ from .initialization import MapInitializer, NewMap, velocity_of
 from .mapping.keyframes import need_keyframe, reference_tracked
 from .mapping.local_mapper import LocalMapper
 from .mapping.map import Keyframe, Map
-from .types import Frame, Keypoints, TrackState, Trajectory
+from .types import Frame, KeypointDetail, Keypoints, TrackState, Trajectory
 
 __all__ = ["STAGES", "Corners", "FrameResult", "PreparedFrame", "VisualOdometry", "prepared_frames"]
 
@@ -60,6 +60,7 @@ class FrameResult:
     is_keyframe: bool
     timings_ms: dict[str, float]  # keys: detect, filter, track, map, ba
     filter_stats: dict | None
+    detail: KeypointDetail | None = None  # only with VisualOdometry(record_keypoints=True)
 
 
 @dataclass
@@ -80,6 +81,7 @@ class VisualOdometry:
         keypoint_filter: called on every frame after detection, before matching.
         seed: picks the order of the RANSAC samples (initialization, PnP), so runs with different
             seeds differ the way RANSAC runs do, and the same seed repeats a run bit for bit.
+        record_keypoints: fill :attr:`FrameResult.detail` (for the viewer; costs a little).
     """
 
     def __init__(
@@ -88,12 +90,16 @@ class VisualOdometry:
         config: VOConfig | None = None,
         keypoint_filter=None,
         seed: int = 0,
+        record_keypoints: bool = False,
     ) -> None:
         self.camera = camera
+        self.record_keypoints = record_keypoints
+        self._last_track: TrackResult | None = None  # record_keypoints: this frame's
+        self._retired_points: list[np.ndarray] = []  # surviving points of maps given up
         self.config = config or VOConfig()
         self.seed = seed
         self.K = camera.K
-        self.front_end = FrontEnd(camera, self.config.features, keypoint_filter)
+        self.front_end = FrontEnd(camera, self.config.features, keypoint_filter, record_keypoints)
         self._tracker = Tracker(
             self.config.tracking,
             self.K,
@@ -142,6 +148,7 @@ class VisualOdometry:
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
         timings = dict.fromkeys(STAGES, 0.0)
         timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
+        self._last_track = None
         if len(kps) < self.config.features.min_keypoints:
             out = _Outcome(TrackState.NOT_INITIALIZED if self.map is None else TrackState.LOST)
             if self.map is not None:
@@ -167,7 +174,13 @@ class VisualOdometry:
             is_keyframe=out.is_keyframe,
             timings_ms=timings,
             filter_stats=prep.filter_stats,
+            detail=self._detail(prep, out) if self.record_keypoints else None,
         )
+
+    def _detail(self, prep: PreparedFrame, out: _Outcome) -> KeypointDetail:
+        kf = self._keyframes[-1] if out.is_keyframe and self._keyframes else None
+        new_kf = kf if kf is not None and kf.frame_index == prep.frame.index else None
+        return keypoint_detail(prep, self._last_track, new_kf)
 
     # ---- initialization -----------------------------------------------------------------
     def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
@@ -196,7 +209,7 @@ class VisualOdometry:
             self._T_cw_last = invert(self.mapper.write_pending(the_map, invert(self._T_cw_last)))
             merge_ms = ms_since(t0)
         t0 = time.perf_counter()
-        res = self._track_pose(the_map, kps, uv)
+        res = self._last_track = self._track_pose(the_map, kps, uv)
         timings["track"] = ms_since(t0)
         if res.T_cam_world is None:
             return self._on_lost(frame, kps, uv, res.n_matches, res.n_inliers)
@@ -282,6 +295,7 @@ class VisualOdometry:
                 "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
             )
             self.finish()  # the old map's last window, before the map is let go
+            self._retired_points.append(self.map.surviving_points())
             self._starter.anchor = invert(self._T_cw_last)
             self._starter.reset()
             self.map, self._lost = None, 0
@@ -316,3 +330,25 @@ class VisualOdometry:
         if self.map is None:
             return np.zeros((0, 3))
         return self.map.xyz[self.map.point_ids()].copy()
+
+    def surviving_points(self) -> np.ndarray:
+        """(N, 3) float64 every point that was never culled: those of the current map, those
+        forgotten with old keyframes, and those of maps given up after a loss."""
+        current = [self.map.surviving_points()] if self.map is not None else []
+        return np.concatenate([np.zeros((0, 3)), *self._retired_points, *current])
+
+
+def keypoint_detail(prep: PreparedFrame, track: TrackResult | None, new_kf) -> KeypointDetail:
+    """The fate of each kept keypoint of a frame: inlier or outlier of the tracking, or the
+    observer of a point triangulated at its keyframe (``new_kf``, None when it made none)."""
+    fate = np.zeros(len(prep.keypoints), np.uint8)
+    if track is not None:
+        fate[track.outlier_idx] = 2
+        fate[track.point_ids >= 0] = 1
+    if new_kf is not None and new_kf.point_ids is not None:
+        fate[(new_kf.point_ids >= 0) & (fate != 1)] = 3  # triangulated at this keyframe
+    if prep.dropped is not None:
+        xy, cls = prep.dropped
+    else:
+        xy, cls = np.zeros((0, 2), np.float32), np.zeros(0, np.int64)
+    return KeypointDetail(prep.keypoints.points_xy, fate, xy, cls)

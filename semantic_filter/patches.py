@@ -164,6 +164,23 @@ def inlier_points(first: np.ndarray, second: np.ndarray, n_features: int = 2000)
     return pts1[mask.ravel().astype(bool)]
 
 
+def progress_bar(frames, desc: str):
+    """``frames`` (a sequence with a length) with a progress bar; when stderr is not a terminal
+    (a log file) the bar is redrawn once a second, not once a frame."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(
+        frames,
+        total=len(frames),
+        desc=desc,
+        unit="frame",
+        dynamic_ncols=True,
+        mininterval=0.1 if sys.stderr.isatty() else 1.0,
+    )
+
+
 def collect_patches(
     frames: Iterable[tuple[int, np.ndarray]],
     every: int = 1,

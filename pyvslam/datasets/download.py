@@ -15,6 +15,7 @@ import http.client
 import logging
 import os
 import shutil
+import sys
 import tarfile
 import tempfile
 import urllib.error
@@ -169,6 +170,7 @@ def _stream(
         unit_divisor=1024,
         desc=part.name.removesuffix(".part"),
         disable=not progress,
+        mininterval=0.1 if sys.stderr.isatty() else 1.0,  # a log file: one redraw a second
     )
     try:
         with open(part, mode) as out, bar:

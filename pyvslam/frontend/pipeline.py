@@ -50,6 +50,7 @@ class PreparedFrame:
     detect_ms: float
     filter_ms: float
     read_ms: float = 0.0  # set by prepared_frames: decoding the image
+    dropped: tuple[np.ndarray, np.ndarray] | None = None  # record_keypoints: (xy, class)
 
 
 class FrontEnd:
@@ -59,12 +60,19 @@ class FrontEnd:
         camera: the sequence's intrinsics (for undistortion).
         config: ORB settings.
         keypoint_filter: called on every frame after detection, before matching.
+        record_keypoints: keep the dropped keypoints (and the filter's class of each) in
+            :attr:`PreparedFrame.dropped`, for the viewer.
     """
 
     def __init__(
-        self, camera: Camera, config: FeatureConfig, keypoint_filter: KeypointFilter | None
+        self,
+        camera: Camera,
+        config: FeatureConfig,
+        keypoint_filter: KeypointFilter | None,
+        record_keypoints: bool = False,
     ) -> None:
         self.camera = camera
+        self.record_keypoints = record_keypoints
         self.config = config
         self.keypoint_filter = keypoint_filter
         self._extractor = OrbExtractor(config)
@@ -93,14 +101,18 @@ class FrontEnd:
         if flt is not None and hasattr(flt, "on_frame"):
             flt.on_frame(frame.index, frame.timestamp)  # a filter that must know which frame
         t0 = time.perf_counter()
-        kps, n_repeated = self._detect(frame.image, corners)
+        detected, n_repeated = self._detect(frame.image, corners)
         detect_ms = ms_since(t0) + (corners.ms if corners is not None else 0.0)
-        n_detected = len(kps)
         t0 = time.perf_counter()
-        kps, stats = self._filter(frame.image, kps)
+        kps, stats, keep = self._filter(frame.image, detected)
         filter_ms = ms_since(t0)
         uv = self.camera.undistort_points(kps.points_xy)
-        return PreparedFrame(frame, kps, uv, n_detected, n_repeated, stats, detect_ms, filter_ms)
+        dropped = None
+        if self.record_keypoints and keep is not None:
+            dropped = _dropped(flt, frame.image, detected.points_xy[~keep])
+        return PreparedFrame(
+            frame, kps, uv, len(detected), n_repeated, stats, detect_ms, filter_ms, dropped=dropped
+        )
 
     def _uses_detection_mask(self) -> bool:
         flt = self.keypoint_filter
@@ -118,13 +130,14 @@ class FrontEnd:
         found = corners.found if corners is not None else None
         return self._extractor.detect_distinct(image, mask, found)
 
-    def _filter(self, image: np.ndarray, kps: Keypoints) -> tuple[Keypoints, dict | None]:
+    def _filter(self, image: np.ndarray, kps: Keypoints):
+        """(kept keypoints, the filter's stats, the (N,) keep mask or None without a filter)."""
         flt = self.keypoint_filter
         if flt is None:
-            return kps, None
+            return kps, None, None
         keep = validate_keep_mask(flt, flt.keep(image, kps.points_xy, kps.sizes), len(kps))
         stats = flt.stats() if hasattr(flt, "stats") else None
-        return kps.subset(keep), stats
+        return kps.subset(keep), stats, keep
 
 
 class _Prepares(Protocol):
@@ -191,6 +204,13 @@ def prepared_frames(
     finally:
         detectors.shutdown(wait=True, cancel_futures=True)
         readers.shutdown(wait=True, cancel_futures=True)
+
+
+def _dropped(flt, image: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(xy, class) of the keypoints a filter dropped; class -1 where it has no ``classify``."""
+    if hasattr(flt, "classify") and len(xy):
+        return xy, np.asarray(flt.classify(image, xy), np.int64)
+    return xy, np.full(len(xy), -1, np.int64)
 
 
 def ms_since(t0: float) -> float:

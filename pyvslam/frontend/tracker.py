@@ -38,6 +38,7 @@ class TrackResult:
         used_pnp: whether the PnP RANSAC fallback was needed.
         visible_ids, found_ids: map points in view at the final pose, and those of them
             matched as inliers (empty unless the search got that far): the map's counters.
+        outlier_idx: (K,) int64 keypoints matched to a map point but rejected by the refinement.
     """
 
     T_cam_world: np.ndarray | None
@@ -47,6 +48,7 @@ class TrackResult:
     used_pnp: bool = False
     visible_ids: np.ndarray = field(default_factory=_no_ids)
     found_ids: np.ndarray = field(default_factory=_no_ids)
+    outlier_idx: np.ndarray = field(default_factory=_no_ids)
 
 
 class Tracker:
@@ -115,7 +117,9 @@ class Tracker:
             return TrackResult(None, none.point_ids, n_matches, n_inl, used_pnp, *seen)
         point_ids = np.full(n, -1, np.int64)
         point_ids[pairs[inl, 1]] = local_ids[pairs[inl, 0]]
-        return TrackResult(T, point_ids, n_matches, n_inl, used_pnp, *seen)
+        return TrackResult(
+            T, point_ids, n_matches, n_inl, used_pnp, *seen, outlier_idx=pairs[~inl, 1]
+        )
 
     def _first_matches(self, T_pred, xyz, pdesc, uv, desc, tree):
         """(T, pairs, used_pnp): search around the prediction (widening once), else PnP."""

@@ -11,6 +11,7 @@ import json
 import logging
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -171,7 +172,14 @@ def _write_frames(
     (folder / "mask").mkdir()
     dense = np.array([p.dense for p in renderer.scene.planes] + [False])  # index -1: sky
     shading = _vignette(renderer.camera)
-    bar = tqdm(range(len(path)), desc=f"synth {spec.name}", disable=not progress, unit="frame")
+    redraw_s = 0.1 if sys.stderr.isatty() else 1.0  # a log file: one redraw a second
+    bar = tqdm(
+        range(len(path)),
+        desc=f"synth {spec.name}",
+        disable=not progress,
+        unit="frame",
+        mininterval=redraw_s,
+    )
     for i in bar:
         t = i / spec.fps
         if spec.motion is None:
