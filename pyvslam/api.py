@@ -68,6 +68,20 @@ class RunResult:
     def n_posed(self) -> int:
         return len(self.trajectory)
 
+    def failure(self) -> str | None:
+        """Why the run posed no frame at all (a set-up that cannot work), else None."""
+        if self.n_posed or not self.frames:
+            return None
+        states = ", ".join(f"{n} {name}" for name, n in self.counts.items()
+                           if n and name in TrackState.__members__)
+        hint = ""
+        if self.counts.get("SKIPPED") == len(self.frames):
+            hint = "; no frame could be read (see the warnings above)"
+        elif self.counts.get("NOT_INITIALIZED") == len(self.frames):
+            hint = ("; the map never initialized: too few features, too little motion, or a "
+                    "camera file that does not fit the images")
+        return f"{self.sequence}: no frame was posed ({states}){hint}"
+
     def summary(self) -> str:
         """One line: frames posed, speed, ATE when known."""
         text = (
@@ -84,22 +98,17 @@ class RunResult:
 
 
 def resolve_config(config: Any) -> cfg.VOConfig:
-    """A VOConfig from None, a VOConfig, a dict of overrides, a preset name or a YAML path.
+    """A VOConfig from None, a VOConfig, a dict of overrides, a preset name or a YAML path
+    (:func:`pyvslam.config.resolve`)."""
+    return cfg.resolve(config)
 
-    A bare name such as ``"realtime"`` (no ``/``, no ``.yaml``) is a preset shipped in
-    ``pyvslam/configs/``; an unknown name is a ConfigError listing the presets.
-    """
-    if config is None:
-        return cfg.VOConfig()
-    if isinstance(config, cfg.VOConfig):
-        return config
-    if isinstance(config, (str, Path)):
-        from .configs import load_config_source
 
-        return cfg.override(cfg.VOConfig(), load_config_source(config))
-    if isinstance(config, dict):
-        return cfg.override(cfg.VOConfig(), config)
-    raise cfg.ConfigError(f"config must be a VOConfig, a dict or a YAML path, got {type(config)}")
+def _check_max_frames(max_frames: Any) -> int | None:
+    if max_frames is None:
+        return None
+    if isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 1:
+        raise cfg.ConfigError(f"max_frames must be a positive integer, got {max_frames!r}")
+    return max_frames
 
 
 def _filter_name(spec: str | None, flt: KeypointFilter | None) -> str:
@@ -191,19 +200,23 @@ def run(
     from .results import claim, default_out_dir
 
     vo_config = resolve_config(config)
+    seed = cfg.check_seed(seed)
+    n_total = _check_max_frames(max_frames)
     sequence = open_sequence(seq, data_root=data_root, images=images, video=video, camera=camera)
+    sequence.check_setup()  # a camera of another size, float images: stop before any frame
     if isinstance(filter, str) or filter is None:
         flt = make_filter(filter, filter_args)
     else:
         flt = filter
     fname = _filter_name(filter if isinstance(filter, str) else None, flt)
+    n_total = len(sequence) if n_total is None else min(len(sequence), n_total)
+    cv2.setRNGSeed(seed)
+    # Built before the results folder is claimed: a set-up it refuses leaves no lock behind.
+    vo = VisualOdometry(sequence.camera, vo_config, keypoint_filter=flt, seed=seed)
     folder = None
     if write:
         path = Path(out) if out is not None else default_out_dir(sequence.name, fname)
         folder = claim(path, overwrite=overwrite)
-    n_total = len(sequence) if max_frames is None else min(len(sequence), max_frames)
-    cv2.setRNGSeed(seed)
-    vo = VisualOdometry(sequence.camera, vo_config, keypoint_filter=flt, seed=seed)
     state = _RunState(sequence=sequence, filter_name=fname, vo=vo, config=vo_config, seed=seed,
                       folder=folder, n_total=n_total, evaluate=evaluate)
     try:

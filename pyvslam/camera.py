@@ -9,6 +9,13 @@ import numpy as np
 
 from .errors import CameraError
 
+# Plausibility limits: values past them are typos (a focal length in mm, a principal point in
+# the wrong unit) or lenses this model cannot describe, and would run silently to nothing.
+PRINCIPAL_MARGIN_PX = 1.0  # cx, cy within the image, give or take a pixel-centre convention
+MAX_FOV_DEG = 170.0  # a pinhole projection of a wider view (fx < ~0.044 width) is useless
+# |k1|, |k2|, |p1|, |p2|, |k3|: calibrated non-fisheye lenses stay well inside these
+DIST_LIMITS = (10.0, 10.0, 1.0, 1.0, 10.0)
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -38,6 +45,29 @@ class Camera:
             raise CameraError(f"camera image size must be positive, got {self.width}x{self.height}")
         if len(self.dist) != 5:
             raise CameraError(f"camera distortion needs 5 values (k1 k2 p1 p2 k3), got {self.dist}")
+        self._check_plausible()
+
+    def _check_plausible(self) -> None:
+        """Refuse intrinsics no real camera has, which would run to an empty trajectory."""
+        for key, c, size in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
+            if not -PRINCIPAL_MARGIN_PX <= c <= size + PRINCIPAL_MARGIN_PX:
+                raise CameraError(
+                    f"camera principal point {key}={c} lies outside the image (0..{size} px)"
+                )
+        for key, f, size in (("fx", self.fx, self.width), ("fy", self.fy, self.height)):
+            fov = np.degrees(2 * np.arctan(size / (2 * f)))
+            if fov > MAX_FOV_DEG:
+                raise CameraError(
+                    f"camera focal length {key}={f} gives a {fov:.1f} degree field of view over "
+                    f"{size} px; a pinhole camera sees less than {MAX_FOV_DEG:g} (is {key} in pixels?)"
+                )
+        names = ("k1", "k2", "p1", "p2", "k3")
+        for name, value, limit in zip(names, self.dist, DIST_LIMITS, strict=True):
+            if abs(value) > limit:
+                raise CameraError(
+                    f"camera distortion {name}={value} is beyond what a lens has (|{name}| <= "
+                    f"{limit:g}); a fisheye lens needs a model this pinhole camera does not have"
+                )
 
     @property
     def K(self) -> np.ndarray:

@@ -8,33 +8,68 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import typing
 from pathlib import Path
 from typing import Any, Literal
 
-from .errors import ConfigError
+from .errors import ConfigError, not_found
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The values a numeric config key accepts: ``lo``..``hi``, each end closed unless open."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def holds(self, value: float) -> bool:
+        above = value > self.lo if self.lo_open else value >= self.lo
+        below = value < self.hi if self.hi_open else value <= self.hi
+        return bool(above and below)
+
+    def __str__(self) -> str:
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+
+
+def num(default: float, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False):
+    """A numeric dataclass field whose allowed range lives next to its default (``metadata``)."""
+    return dataclasses.field(default=default, metadata={"range": Range(lo, hi, lo_open, hi_open)})
+
+
+# Common ranges. Upper ends are far beyond any useful value; they exist so that a typo
+# (an extra zero, ``inf``) is an error rather than a run that silently does nothing.
+COUNT = 100_000
+PIXELS = 10_000.0
+BITS = 256  # an ORB descriptor has 256 bits
 
 
 @dataclasses.dataclass(frozen=True)
 class FeatureConfig:
     """ORB detection over a scale pyramid, spread over a grid of cells."""
 
-    n_features: int = 2000
-    scale_factor: float = 1.2
-    n_levels: int = 8
-    fast_threshold: int = 20
-    min_fast_threshold: int = 7
-    grid_cell_px: int = 32  # the image is split into cells this size so features spread out
-    edge_threshold: int = 19
-    oversample: int = 3  # ORB detects this many times the budget; the grid keeps the best spread
+    n_features: int = num(2000, 1, COUNT)
+    scale_factor: float = num(1.2, 1.0, 2.0, lo_open=True)  # 1 would make every level alike
+    n_levels: int = num(8, 1, 16)  # 1.2 ** 15: a 15x smaller image is the smallest useful level
+    fast_threshold: int = num(20, 1, 254)  # a gray-level difference (uint8 images)
+    min_fast_threshold: int = num(7, 1, 254)
+    # the image is split into cells this size so features spread out
+    grid_cell_px: int = num(32, 4, 4096)
+    # ORB's border, pixels: it must leave the image (and its levels) room to detect in
+    edge_threshold: int = num(19, 1, 100)
+    # ORB detects this many times the budget; the grid keeps the best spread
+    oversample: int = num(3, 1, 20)
     fill_empty_cells: bool = False  # second, low-threshold pass in cells left without corners
     use_detection_mask: bool = False  # ask the filter where to detect, when it can say
-    min_keypoints: int = 50  # fewer after the filter: the frame cannot be tracked
+    min_keypoints: int = num(50, 1, COUNT)  # fewer after the filter: the frame cannot be tracked
     # Repeated texture: a keypoint whose descriptor has a twin (fewer than twin_hamming bits
     # apart) within twin_radius_px in the same image is not used; twin_hamming 0 keeps all.
-    twin_radius_px: float = 60.0
-    twin_hamming: int = 20
-    twin_spare: float = 0.5  # at most this share of the budget replaces repeated keypoints
+    twin_radius_px: float = num(60.0, 0.0, PIXELS, lo_open=True)
+    twin_hamming: int = num(20, 0, BITS)
+    # at most this share of the budget replaces repeated keypoints
+    twin_spare: float = num(0.5, 0.0, 1.0)
     frontend_thread: bool = True  # read, detect and filter the next frames in a worker thread
 
 
@@ -42,69 +77,84 @@ class FeatureConfig:
 class InitConfig:
     """Two-view initialization."""
 
-    min_matches: int = 100
-    min_parallax_deg: float = 1.5  # 50th-largest parallax; ORB-SLAM uses 1.0 (weak pairs drift)
-    min_inliers: int = 80
-    min_triangulated: int = 60
-    ransac_threshold_px: float = 1.0
-    max_frames_apart: int = 15
-    match_ratio: float = 0.8
+    min_matches: int = num(100, 8, COUNT)  # eight: the fewest any two-view model is fitted to
+    # 50th-largest parallax; ORB-SLAM uses 1.0 (weak pairs drift)
+    min_parallax_deg: float = num(1.5, 0.0, 90.0, hi_open=True)
+    min_inliers: int = num(80, 8, COUNT)
+    min_triangulated: int = num(60, 1, COUNT)
+    ransac_threshold_px: float = num(1.0, 0.0, 100.0, lo_open=True)
+    max_frames_apart: int = num(15, 1, COUNT)
+    match_ratio: float = num(0.8, 0.0, 1.0, lo_open=True)
     # The model of a general (non-planar) scene: "essential", the five-point essential matrix
     # (calibrated; USAC with local optimization), or "fundamental", ORB-SLAM's eight-point F.
     general_model: Literal["essential", "fundamental"] = "essential"
-    essential_tries: int = 3  # USAC runs, each in its own sample order; the best score wins
+    # USAC runs, each in its own sample order; the best score wins
+    essential_tries: int = num(3, 1, 100)
     # Parallax no camera rotation explains (initializer.rotation_free_parallax); below it the
     # translation is not observable and the pair waits, whatever its triangulated points say.
-    min_rotation_free_parallax_deg: float = 1.0
+    min_rotation_free_parallax_deg: float = num(1.0, 0.0, 90.0, hi_open=True)
 
 
 @dataclasses.dataclass(frozen=True)
 class TrackingConfig:
     """Pose of one frame against the map."""
 
-    search_radius_px: float = 15.0
-    max_hamming: int = 64
-    ratio: float = 0.9
-    min_inliers: int = 30
-    pnp_reprojection_px: float = 3.0
-    refine_radius_px: float = 5.0  # second search, around the refined pose
-    refine_rounds: int = 4  # motion-only BA: inlier/outlier reclassifications
-    refine_iterations: int = 10  # Gauss-Newton steps per round (most converge in 3-5)
-    lost_frames_before_reinit: int = 5  # relocalization attempts before starting a new map
-    relocalize_keyframes: int = 5
+    search_radius_px: float = num(15.0, 0.0, PIXELS, lo_open=True)
+    max_hamming: int = num(64, 0, BITS)
+    ratio: float = num(0.9, 0.0, 1.0, lo_open=True)
+    min_inliers: int = num(30, 4, COUNT)  # four: the fewest points PnP solves from
+    pnp_reprojection_px: float = num(3.0, 0.0, 100.0, lo_open=True)
+    # second search, around the refined pose
+    refine_radius_px: float = num(5.0, 0.0, PIXELS, lo_open=True)
+    # motion-only BA: inlier/outlier reclassifications
+    refine_rounds: int = num(4, 1, 100)
+    # Gauss-Newton steps per round (most converge in 3-5)
+    refine_iterations: int = num(10, 1, 1000)
+    # relocalization attempts before starting a new map
+    lost_frames_before_reinit: int = num(5, 0, COUNT)
+    relocalize_keyframes: int = num(5, 1, 1000)
 
 
 @dataclasses.dataclass(frozen=True)
 class MappingConfig:
     """Keyframe selection, triangulation and culling."""
 
-    keyframe_min_frames: int = 1
-    keyframe_max_frames: int = 10
-    keyframe_tracked_ratio: float = 0.8
-    keyframe_min_inliers: int = 80  # fewer tracked points: a keyframe now (60 lost KITTI 06, 3/11 seeds)
-    keyframe_ref_min_obs: int = 3  # reference keyframe points count when seen this often
-    min_triangulation_angle_deg: float = 1.0
-    max_reprojection_px: float = 2.5
-    local_keyframes: int = 10  # their points are the local map searched in each frame
-    triangulation_neighbours: int = 4  # partners 1, 2, 4, 8 keyframes back make new points
-    triangulation_ratio: float = 0.8
-    triangulation_hamming: int = 50
-    cull_found_ratio: float = 0.25  # a new point found in fewer of the frames that see it dies
-    keep_keyframes: int = 20  # keyframes with full data; older ones keep only their pose
+    keyframe_min_frames: int = num(1, 0, COUNT)
+    keyframe_max_frames: int = num(10, 1, COUNT)
+    keyframe_tracked_ratio: float = num(0.8, 0.0, 1.0, lo_open=True)
+    # fewer tracked points: a keyframe now (60 lost KITTI 06, 3/11 seeds)
+    keyframe_min_inliers: int = num(80, 0, COUNT)
+    # reference keyframe points count when seen this often
+    keyframe_ref_min_obs: int = num(3, 1, 1000)
+    min_triangulation_angle_deg: float = num(1.0, 0.0, 90.0, hi_open=True)
+    # their points are the local map searched in each frame
+    local_keyframes: int = num(10, 1, 1000)
+    # partners 1, 2, 4, 8 keyframes back make new points
+    triangulation_neighbours: int = num(4, 1, 16)
+    triangulation_ratio: float = num(0.8, 0.0, 1.0, lo_open=True)
+    triangulation_hamming: int = num(50, 0, BITS)
+    # a new point found in fewer of the frames that see it dies
+    cull_found_ratio: float = num(0.25, 0.0, 1.0)
+    # keyframes with full data; older ones keep only their pose
+    keep_keyframes: int = num(20, 2, COUNT)
 
 
 @dataclasses.dataclass(frozen=True)
 class BackendConfig:
     """Local bundle adjustment over a sliding window of keyframes."""
 
-    window_size: int = 8
-    fixed_keyframes: int = 2
-    huber_px: float = 2.0
-    iterations: int = 5  # LM converges in fewer on KITTI 07 (same ATE at 5 and 10)
-    pixel_sigma: float = 1.0
-    gate_px: float = 8.0
+    # two keyframes at least: one fixed (the gauge), one to optimize
+    window_size: int = num(8, 2, 1000)
+    # at least one fixed keyframe (the gauge), and fewer than window_size (see check_config)
+    fixed_keyframes: int = num(2, 1, 999)
+    huber_px: float = num(2.0, 0.0, 100.0, lo_open=True)
+    # LM converges in fewer on KITTI 07 (same ATE at 5 and 10)
+    iterations: int = num(5, 1, 1000)
+    pixel_sigma: float = num(1.0, 0.0, 100.0, lo_open=True)
+    gate_px: float = num(8.0, 0.0, PIXELS, lo_open=True)
     enabled: bool = True
-    every_keyframes: int = 1  # optimize at every n-th keyframe (2: half the BA time)
+    # optimize at every n-th keyframe (2: half the BA time)
+    every_keyframes: int = num(1, 1, 1000)
     # Optimize in a helper process while the front end runs in its own thread (gtsam holds the
     # GIL while it optimizes, which would stop that thread); the same result either way.
     helper_process: bool = True
@@ -113,7 +163,7 @@ class BackendConfig:
     # that much later, or at the next keyframe if that comes first. As ORB-SLAM's local mapping
     # thread, but always at that same point, so runs stay repeatable bit for bit. 0: the window
     # is optimized before the next frame is tracked.
-    deferred_s: float = 0.3
+    deferred_s: float = num(0.3, 0.0, 3600.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,6 +212,54 @@ def _coerce(value: Any, target: type, key: str) -> Any:
     return value
 
 
+def _check_range(field: dataclasses.Field, value: Any, key: str) -> None:
+    rng = field.metadata.get("range")
+    if rng is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if not rng.holds(value):
+        raise ConfigError(f"config key {key!r} must be in {rng}, got {value!r}")
+
+
+# Keys whose values limit each other: (smaller key, larger key, strictly smaller).
+ORDERED = (
+    ("features.min_fast_threshold", "features.fast_threshold", False),
+    ("features.min_keypoints", "features.n_features", False),
+    ("mapping.keyframe_min_frames", "mapping.keyframe_max_frames", False),
+    ("backend.fixed_keyframes", "backend.window_size", True),
+    ("backend.window_size", "mapping.keep_keyframes", False),  # older keyframes lose their data
+)
+
+
+def _get(cfg: Any, dotted: str) -> Any:
+    for part in dotted.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
+def check_config(cfg: Any, prefix: str = "") -> None:
+    """Every numeric key of a config tree within its range, and the ordered pairs in order.
+
+    :func:`override` checks each key it sets; this checks a tree built any other way (a
+    ``VOConfig(...)`` made in Python) and the keys that limit each other.
+
+    Raises:
+        ConfigError: naming the key, its value and the range expected.
+    """
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            check_config(value, prefix + f.name + ".")
+        else:
+            _check_range(f, value, prefix + f.name)
+    if prefix or not isinstance(cfg, VOConfig):
+        return
+    for small, large, strict in ORDERED:
+        a, b = _get(cfg, small), _get(cfg, large)
+        if a > b or (strict and a == b):
+            relation = "smaller than" if strict else "at most"
+            raise ConfigError(f"config key {small!r} ({a}) must be {relation} {large!r} ({b})")
+
+
 def override(cfg: Any, changes: dict[str, Any], prefix: str = "") -> Any:
     """A copy of dataclass ``cfg`` with nested ``changes`` applied.
 
@@ -170,7 +268,7 @@ def override(cfg: Any, changes: dict[str, Any], prefix: str = "") -> Any:
         changes: nested dict (``{"features": {"n_features": 1000}}``) or dotted keys
             (``{"features.n_features": 1000}``).
     Raises:
-        ConfigError: for an unknown key or a value of the wrong type.
+        ConfigError: for an unknown key, a value of the wrong type or out of its range.
     """
     nested: dict[str, Any] = {}
     for key, value in changes.items():
@@ -199,7 +297,58 @@ def override(cfg: Any, changes: dict[str, Any], prefix: str = "") -> Any:
             updates[key] = override(current, value, prefix + key + ".")
         else:
             updates[key] = _coerce(value, hints[key], prefix + key)
-    return dataclasses.replace(cfg, **updates)
+            _check_range(fields[key], updates[key], prefix + key)
+    out = dataclasses.replace(cfg, **updates)
+    if not prefix:
+        check_config(out)
+    return out
+
+
+SEED_MAX = 2**31 - 1  # OpenCV's RNG seed is a C int; numpy's generators take any of these
+
+
+def check_seed(seed: Any) -> int:
+    """``seed`` as an int in 0..SEED_MAX, else a ConfigError saying so."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= SEED_MAX:
+        raise ConfigError(f"seed must be an integer in [0, {SEED_MAX}], got {seed!r}")
+    return int(seed)
+
+
+def check_camera_fits(camera: Any, config: VOConfig) -> None:
+    """The features settings leave the camera's image room to detect in.
+
+    ORB finds nothing within ``edge_threshold`` pixels of the border (of every pyramid level),
+    so a border that covers the image gives a run without a single keypoint.
+    """
+    edge, short = config.features.edge_threshold, min(camera.width, camera.height)
+    if 2 * edge >= short:
+        raise ConfigError(
+            f"config key 'features.edge_threshold' ({edge}) leaves no room to detect in a "
+            f"{camera.width}x{camera.height} image; it must be under {short // 2}"
+        )
+
+
+def resolve(config: Any) -> VOConfig:
+    """A checked VOConfig from None, a VOConfig, a dict of overrides, a preset name or a YAML path.
+
+    A bare name such as ``"realtime"`` (no ``/``, no ``.yaml``) is a preset shipped in
+    ``pyvslam/configs/``; an unknown name is a ConfigError listing the presets.
+    """
+    if config is None:
+        return VOConfig()
+    if isinstance(config, VOConfig):
+        check_config(config)
+        return config
+    if isinstance(config, (str, Path)):
+        from .configs import load_config_source
+
+        return override(VOConfig(), load_config_source(config))
+    if isinstance(config, dict):
+        return override(VOConfig(), config)
+    raise ConfigError(
+        f"config must be a VOConfig, a dict of overrides, a preset name or a YAML path, "
+        f"got {type(config).__name__}"
+    )
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
@@ -208,9 +357,26 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
 
     p = Path(path)
     if not p.is_file():
-        raise ConfigError(f"config file {p} not found")
+        raise ConfigError(not_found(p, "config file"))
+
+    class UniqueKeyLoader(yaml.SafeLoader):
+        """YAML keeps the last of two equal keys silently; a config file must not have them."""
+
+        def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                line = key_node.start_mark.line + 1
+                if key in seen:
+                    raise ConfigError(
+                        f"config file {p}:{line}: key {key!r} is given twice (first on line "
+                        f"{seen[key]}); keep one"
+                    )
+                seen[key] = line
+            return super().construct_mapping(node, deep=deep)
+
     try:
-        data = yaml.safe_load(p.read_text())
+        data = yaml.load(p.read_text(), Loader=UniqueKeyLoader)  # a SafeLoader
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {p} is not valid YAML: {exc}") from None
     if data is None:

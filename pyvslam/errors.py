@@ -20,6 +20,10 @@ class DatasetError(PyVslamError):
     """A sequence is missing, or one of its files is malformed."""
 
 
+class SetupError(DatasetError):
+    """A sequence's images cannot work with its camera (another size, a depth not read)."""
+
+
 class CameraError(DatasetError):
     """A camera file is missing a field or holds an impossible value."""
 
@@ -48,8 +52,28 @@ class ModelError(FilterError):
     """A detector model file is missing, corrupt or does not fit the filter."""
 
 
+class UsageError(PyVslamError):
+    """A public function was called out of order (``process`` after ``finish``)."""
+
+
 class OutputError(PyVslamError):
     """A results folder cannot be written, or is in use by another run."""
+
+
+def not_found(path: object, what: str, folder: bool = False) -> str:
+    """The message for a ``what`` (``"video file"``) at ``path`` that is not usable as one.
+
+    It says whether the path is missing or is the wrong kind (a folder where a file is
+    expected, or the reverse), so a user sees which mistake it was.
+    """
+    from pathlib import Path
+
+    p = Path(str(path))
+    if folder and p.is_file():
+        return f"{what} {p} is a file; expected a folder"
+    if not folder and p.is_dir():
+        return f"{what} {p} is a folder; expected a file"
+    return f"{what} {p} not found"
 
 
 def where(path: object, line: int | None = None) -> str:

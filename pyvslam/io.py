@@ -28,7 +28,7 @@ from typing import IO, Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .errors import OutputError, TrajectoryFileError, where
+from .errors import OutputError, TrajectoryFileError, not_found, where
 from .types import Trajectory
 
 logger = logging.getLogger(__name__)
@@ -37,6 +37,30 @@ Source = str | os.PathLike | IO[str]
 
 QUAT_NORM_TOLERANCE = 0.1  # farther from 1 than this is a wrong column, not rounding
 ROTATION_TOLERANCE = 1e-3  # max |R^T R - I| accepted in a KITTI row (files hold ~7 digits)
+
+
+def current_umask() -> int:
+    """The process's umask, read without changing it where Linux tells (``/proc/self/status``).
+
+    ``os.umask`` can only be read by setting it, which races with other threads creating files.
+    """
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def make_temp_dir(parent: Path, prefix: str, suffix: str = "") -> Path:
+    """A new folder in ``parent`` with the permissions a plain ``mkdir`` would give it.
+
+    ``tempfile.mkdtemp`` makes it 0700, which a folder renamed into place would keep.
+    """
+    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=prefix, suffix=suffix))
+    os.chmod(tmp, 0o777 & ~current_umask())
+    return tmp
 
 
 @contextlib.contextmanager
@@ -57,6 +81,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[IO[Any]]:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.fchmod(fd, 0o666 & ~current_umask())  # mkstemp's 0600 would stay after the rename
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
     encoding = None if "b" in mode else "utf-8"
@@ -115,7 +140,7 @@ def _open_text(source: Source) -> Iterator[tuple[IO[str], str]]:
         return
     path = Path(source)  # type: ignore[arg-type]
     if not path.is_file():
-        raise TrajectoryFileError(f"trajectory file {path} not found")
+        raise TrajectoryFileError(not_found(path, "trajectory file"))
     # Undecodable bytes become U+FFFD, so the row holding them is rejected with its line number.
     with open(path, encoding="utf-8", errors="replace") as handle:
         yield handle, str(path)

@@ -33,8 +33,9 @@ from .backend.window import (
     solve_window,
 )
 from .camera import Camera
-from .config import VOConfig
-from .errors import DatasetError
+from .config import VOConfig, check_camera_fits, check_seed
+from .config import resolve as resolve_config
+from .errors import DatasetError, UsageError
 from .filters import KeypointFilter, validate_detection_mask, validate_keep_mask
 from .frontend.features import OrbExtractor
 from .frontend.initializer import TwoViewResult, initialize_two_view
@@ -122,7 +123,8 @@ class VisualOdometry:
 
     Args:
         camera: intrinsics of the sequence.
-        config: all settings (defaults when None).
+        config: all settings: a VOConfig, a dict of overrides, a preset name or a YAML path
+            (defaults when None), as :func:`pyvslam.run` takes them.
         keypoint_filter: called on every frame after detection, before matching.
         seed: picks the order of the RANSAC samples (initialization, PnP), so runs with different
             seeds differ the way RANSAC runs do, and the same seed repeats a run bit for bit.
@@ -131,14 +133,19 @@ class VisualOdometry:
     def __init__(
         self,
         camera: Camera,
-        config: VOConfig | None = None,
+        config: VOConfig | dict | str | None = None,
         keypoint_filter: KeypointFilter | None = None,
         seed: int = 0,
     ) -> None:
+        if not isinstance(camera, Camera):
+            raise TypeError(f"camera must be a pyvslam.camera.Camera, got {type(camera).__name__}")
         self.camera = camera
-        self.config = config or VOConfig()
+        self.config = resolve_config(config)  # the same kinds of config run() accepts
+        check_camera_fits(camera, self.config)
         self.keypoint_filter = keypoint_filter
-        self.seed = seed
+        self.seed = check_seed(seed)
+        self._last_time: float | None = None  # of the last frame processed: time runs forward
+        self._finished = False
         self.K = camera.K
         self._extractor = OrbExtractor(self.config.features)
         self._corner_extractor = OrbExtractor(self.config.features)  # for the reading thread
@@ -211,8 +218,10 @@ class VisualOdometry:
 
         ``frame`` is a :class:`~pyvslam.types.Frame`, or what :meth:`prepare` made of it.
         """
+        self._check_input(frame.frame if isinstance(frame, PreparedFrame) else frame)
         prep = frame if isinstance(frame, PreparedFrame) else self.prepare(frame)
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
+        self._last_time = frame.timestamp
         timings = dict.fromkeys(STAGES, 0.0)
         timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
         if len(kps) < self.config.features.min_keypoints:
@@ -241,6 +250,32 @@ class VisualOdometry:
             timings_ms=timings,
             filter_stats=prep.filter_stats,
         )
+
+    def _check_input(self, frame: Frame) -> None:
+        """A clear error for what :meth:`process` cannot use (the public boundary)."""
+        if self._finished:
+            raise UsageError("process() after finish(): start a new VisualOdometry for more frames")
+        if not isinstance(frame, Frame):
+            raise TypeError(
+                f"process() takes a Frame or a PreparedFrame, got {type(frame).__name__}"
+            )
+        image, expected = frame.image, (self.camera.height, self.camera.width)
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.shape != expected:
+            got = (
+                f"{image.dtype} {image.shape}"
+                if isinstance(image, np.ndarray)
+                else type(image).__name__
+            )
+            raise DatasetError(
+                f"frame {frame.index}: expected a uint8 gray image of shape "
+                f"{expected} (the camera's height, width), got {got}"
+            )
+        t = frame.timestamp
+        if not np.isfinite(t) or (self._last_time is not None and t < self._last_time):
+            raise DatasetError(
+                f"frame {frame.index}: timestamp {t} must be finite and not before "
+                f"the previous frame's ({self._last_time})"
+            )
 
     def _uses_detection_mask(self) -> bool:
         flt = self.keypoint_filter
@@ -479,7 +514,11 @@ class VisualOdometry:
 
     def finish(self) -> None:
         """Write the last deferred window into the map (``backend.deferred_s``): call after the
-        last frame, before reading the trajectory. Nothing to do otherwise."""
+        last frame, before reading the trajectory; no frame may follow. Nothing to do otherwise."""
+        self._finished = True
+        self._apply_last_window()
+
+    def _apply_last_window(self) -> None:
         if self._pending_ba is not None and self.map is not None:
             self._T_cw_last = invert(self._finish_deferred_ba(invert(self._T_cw_last)))
 
@@ -498,7 +537,7 @@ class VisualOdometry:
             log.info(
                 "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
             )
-            self.finish()  # the old map's last window, before the map is let go
+            self._apply_last_window()  # the old map's last window, before the map is let go
             self._anchor = invert(self._T_cw_last)
             self.map, self._pending, self._lost = None, None, 0
             self._initialize(frame, kps, uv)

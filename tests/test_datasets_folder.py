@@ -172,5 +172,5 @@ def test_paths_as_names(tmp_path):
     video = tmp_path / "v.avi"
     write_video(video, 2)
     assert open_sequence(str(video), camera=tmp_path / "clip" / "camera.yaml").family == "video"
-    with pytest.raises(DatasetError, match="unknown dataset family"):
+    with pytest.raises(DatasetError, match="sequence path .*nothing_here not found"):
         open_sequence(str(tmp_path / "nothing_here"))

@@ -12,7 +12,7 @@ from pyvslam.datasets import open_sequence
 from pyvslam.datasets.kitti import KittiSequence
 from pyvslam.errors import DatasetError
 
-P0 = "P0: 700 0 300 0 0 710 180 0 0 0 1 0"
+P0 = "P0: 700 0 20 0 0 710 10 0 0 0 1 0"  # 40x20 frames: the principal point in the middle
 
 
 def make_kitti(root: Path, seq: str = "03", n: int = 5, poses: int | None = 5) -> Path:
@@ -22,7 +22,7 @@ def make_kitti(root: Path, seq: str = "03", n: int = 5, poses: int | None = 5) -
     for i in range(n):
         cv2.imwrite(str(folder / "image_0" / f"{i:06d}.png"), np.full((20, 40), i, np.uint8))
     (folder / "times.txt").write_text("".join(f"{0.1 * i:e}\n" for i in range(n)))
-    (folder / "calib.txt").write_text(P0 + "\nP1: 700 0 300 -380 0 710 180 0 0 0 1 0\n")
+    (folder / "calib.txt").write_text(P0 + "\nP1: 700 0 20 -380 0 710 10 0 0 0 1 0\n")
     if poses is not None:
         (root / "KITTI" / "poses").mkdir(parents=True)
         rows = [f"1 0 0 {i} 0 1 0 0 0 0 1 {2 * i}" for i in range(poses)]
@@ -61,7 +61,7 @@ def test_tiny_layout(tmp_path):
     make_kitti(tmp_path, n=5, poses=8)  # extra pose rows beyond the frames are ignored
     seq = KittiSequence(tmp_path / "KITTI", "3")
     assert len(seq) == 5 and (seq.camera.width, seq.camera.height) == (40, 20)
-    assert (seq.camera.fx, seq.camera.fy, seq.camera.cx) == (700.0, 710.0, 300.0)
+    assert (seq.camera.fx, seq.camera.fy, seq.camera.cx) == (700.0, 710.0, 20.0)
     np.testing.assert_array_equal(seq.ground_truth.positions[4], [4.0, 0.0, 8.0])
     assert seq.frame(2).image[0, 0] == 2
     assert KittiSequence(tmp_path, "03").folder == seq.folder  # a data root works too

@@ -343,19 +343,24 @@ Camera.fps: 10
 """
 
 
+unit = st.floats(0.0, 1.0)
+
+
 @settings(FUZZ, max_examples=ROUND_TRIPS)
 @given(
-    values=st.lists(finite, min_size=9, max_size=9),
-    focal=st.tuples(st.floats(1e-3, 1e5), st.floats(1e-3, 1e5)),
+    values=st.lists(st.floats(-1.0, 1.0), min_size=5, max_size=5),  # |k|, |p| within a lens's
+    centre=st.tuples(unit, unit),  # the principal point, as a share of the image size
+    focal=st.tuples(st.floats(0.05, 1e3), st.floats(0.05, 1e3)),  # per pixel of width, height
     size=st.tuples(st.integers(1, 10_000), st.integers(1, 10_000)),
     fps=st.one_of(st.none(), st.floats(1e-3, 1e3)),
     prefix=st.sampled_from(["Camera.", "Camera1."]),
     header=st.booleans(),
     order=st.randoms(use_true_random=False),
 )
-def test_camera_file_round_trip(tmp_path, values, focal, size, fps, prefix, header, order):
-    fields = dict(zip(CAMERA_FIELDS, values))
-    fields["fx"], fields["fy"] = focal
+def test_camera_file_round_trip(tmp_path, values, centre, focal, size, fps, prefix, header, order):
+    fields = dict(zip(CAMERA_FIELDS[4:], values))
+    fields["fx"], fields["fy"] = focal[0] * size[0], focal[1] * size[1]
+    fields["cx"], fields["cy"] = centre[0] * size[0], centre[1] * size[1]
     lines = [f"{prefix}{k}: {_num(v)}" for k, v in fields.items()]
     lines += [f"{prefix}width: {size[0]}", f"{prefix}height: {size[1]}"]
     if fps is not None:

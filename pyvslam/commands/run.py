@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..config import parse_key_values
 from ..configs import load_config_source
@@ -65,4 +66,8 @@ def main(args: argparse.Namespace) -> int:
     if result.ate is not None:
         print(f"ATE (Sim3) {result.ate.summary()}")
     print(f"results: {result.out_dir}")
+    reason = result.failure()
+    if reason is not None:  # the results are written, but a run that posed nothing failed
+        print(f"error: {reason}", file=sys.stderr)
+        return 1
     return 0

@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 from ..camera import Camera
-from ..errors import ConfigError, DatasetError
+from ..errors import ConfigError, DatasetError, not_found
 from .base import Sequence
 from .camera_file import read_camera_file
 from .folder import FolderSequence
@@ -66,6 +66,13 @@ def open_sequence(
         DatasetError: the sequence is not there (the message says where it looked and how to
             download it) or one of its files is malformed.
     """
+    if isinstance(name, os.PathLike):
+        name = os.fspath(name)
+        if not Path(name).exists():
+            raise DatasetError(not_found(name, "sequence path"))
+    for what, value in (("name", name), ("images", images), ("video", video)):
+        if value is not None and not isinstance(value, (str, os.PathLike)):
+            raise ConfigError(f"{what} must be a str or a path, got {type(value).__name__}")
     if sum(x is not None for x in (name, images, video)) > 1:
         raise ConfigError("give one of a sequence name, images=DIR or video=FILE, not several")
     cam = camera if isinstance(camera, Camera) else None
@@ -76,6 +83,11 @@ def open_sequence(
         return VideoSequence(video, camera=cam, camera_file=cam_file)
     if name is not None and _is_path(name):
         return _open_path(Path(name), cam, cam_file, max_time_diff)
+    if name is not None and _looks_like_path(name):
+        raise DatasetError(
+            f"{not_found(name, 'sequence path')}; expected an existing folder or video file, "
+            "or a sequence name (TUM/fr1_room, KITTI/07, demo)"
+        )
     canon = canonical_name(name or DEMO_NAME)
     if canon == DEMO_NAME:
         return FolderSequence(
@@ -114,6 +126,17 @@ def _is_path(name: str | Path) -> bool:
     return family not in ("TUM", "KITTI", "DEMO") and Path(name).exists()
 
 
+def _looks_like_path(name: str) -> bool:
+    """A name that is no sequence name but is written like a path (``/tmp/x``, ``clip.mp4``)."""
+    text = str(name).strip()
+    family = text.partition("/")[0].upper()
+    if family in ("TUM", "KITTI", "DEMO"):
+        return False
+    return (
+        text.startswith(("/", ".", "~")) or "\\" in text or Path(text).suffix != "" or ("/" in text)
+    )
+
+
 def _open_path(
     path: Path, cam: Camera | None, cam_file: str | Path | None, max_time_diff: float
 ) -> Sequence:
@@ -122,6 +145,16 @@ def _open_path(
         return VideoSequence(path, camera=cam, camera_file=cam_file)
     if (path / "rgb.txt").is_file():
         return TumSequence(path, camera=cam, camera_file=cam_file, max_time_diff=max_time_diff)
+    if (path / "image_0").is_dir():  # a KITTI sequence folder: <root>/sequences/NN
+        if path.parent.name != "sequences":
+            raise DatasetError(
+                f"{path} looks like a KITTI sequence (image_0/) but is not in a sequences/ "
+                "folder; expected <root>/KITTI/sequences/NN (run with --seq KITTI/NN "
+                "--data-root <root>), or pass --images with its image_0 folder and --camera"
+            )
+        if cam is None and cam_file is not None:
+            cam = read_camera_file(cam_file)
+        return KittiSequence(path.parent.parent, path.name, camera=cam)
     images = path / "images" if (path / "images").is_dir() else path
     return FolderSequence(images, camera=cam, camera_file=cam_file, max_time_diff=max_time_diff)
 

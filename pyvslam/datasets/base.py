@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from ..camera import Camera
-from ..errors import DatasetError
+from ..errors import DatasetError, SetupError, not_found
 from ..types import Frame, Trajectory
 
 
@@ -26,6 +26,7 @@ class Sequence(ABC):
     timestamps: np.ndarray
     ground_truth: Trajectory | None = None
     family: str = "folder"  # "TUM", "KITTI", "folder", "video": picks the output formats
+    _bit_depth: int | None = None  # of 16-bit images, from the first one read (bit_depth)
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -38,14 +39,40 @@ class Sequence(ABC):
         """Frame ``index`` as (H, W) uint8 gray, checked against the camera's size."""
         if not 0 <= index < len(self):
             raise IndexError(f"frame {index} out of range 0..{len(self) - 1} in {self.name}")
-        image = to_gray(self._read_image(index), f"{self.name} frame {index}")
+        raw = self._read_image(index)
+        if raw is not None and raw.dtype == np.uint16 and self._bit_depth is None:
+            self._bit_depth = bit_depth(raw)  # the first frame's depth holds for the sequence
+        image = to_gray(raw, f"{self.name} frame {index}", self._bit_depth or 16)
         h, w = image.shape
-        if (w, h) != (self.camera.width, self.camera.height):
-            raise DatasetError(
+        cam = self.camera
+        if (w, h) != (cam.width, cam.height):
+            swapped = " (width and height swapped?)" if (h, w) == (cam.width, cam.height) else ""
+            raise SetupError(
                 f"{self.name} frame {index}: image is {w}x{h}, camera expects "
-                f"{self.camera.width}x{self.camera.height}"
+                f"{cam.width}x{cam.height}{swapped}"
             )
         return Frame(index=index, timestamp=float(self.timestamps[index]), image=image)
+
+    def check_setup(self, tries: int = 10) -> None:
+        """The first frame that decodes fits the camera (size) and is an image the VO reads.
+
+        A set-up that can never work (a camera file of another camera, float images) stops
+        here, before any frame is processed; a corrupt image is skipped as the run would.
+
+        Raises:
+            SetupError: the first readable frame does not fit (the message says how).
+            DatasetError: none of the first ``tries`` frames could be read.
+        """
+        last: DatasetError | None = None
+        for index in range(min(len(self), tries)):
+            try:
+                self.frame(index)
+                return
+            except SetupError:
+                raise
+            except DatasetError as exc:
+                last = exc
+        raise DatasetError(f"{self.name}: none of the first {tries} frames can be read ({last})")
 
     def __iter__(self) -> Iterator[Frame]:
         for i in range(len(self)):
@@ -56,14 +83,35 @@ class Sequence(ABC):
         return f"<{type(self).__name__} {self.name}: {len(self)} frames, {gt} ground truth>"
 
 
-def to_gray(image: np.ndarray, what: str) -> np.ndarray:
-    """Any decoded image (gray, BGR, BGRA; 8 or 16 bit) -> (H, W) uint8 gray."""
+DEPTHS = (8, 10, 12, 14, 16)  # the bit depths cameras write into 16-bit files
+
+
+def bit_depth(image: np.ndarray) -> int:
+    """The bits a 16-bit image uses: the smallest of :data:`DEPTHS` that holds its largest value.
+
+    12-bit data in a 16-bit PNG (values up to 4095) would be nearly black shifted by 8 bits.
+    """
+    top = int(image.max()) if image.size else 0
+    return next(d for d in DEPTHS if top < (1 << d))
+
+
+def to_gray(image: np.ndarray, what: str, bits: int = 16) -> np.ndarray:
+    """Any decoded image (gray, BGR, BGRA; 8 or 16 bit) -> (H, W) uint8 gray.
+
+    Args:
+        image: as decoded.
+        what: the frame, for messages.
+        bits: how many bits a 16-bit image uses (:func:`bit_depth`); they are scaled to 8.
+    """
     if image is None:
         raise DatasetError(f"{what}: image could not be decoded")
     if image.dtype == np.uint16:
-        image = (image >> 8).astype(np.uint8)
+        image = np.minimum(image >> (bits - 8), 255).astype(np.uint8)
     if image.dtype != np.uint8:
-        raise DatasetError(f"{what}: expected an 8-bit image, got {image.dtype}")
+        raise SetupError(
+            f"{what}: expected an 8- or 16-bit integer image, got {image.dtype} "
+            "(convert float images to 8-bit first)"
+        )
     if image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
     if image.ndim == 3:
@@ -77,7 +125,7 @@ def to_gray(image: np.ndarray, what: str) -> np.ndarray:
 def read_image_file(path: Path) -> np.ndarray:
     """Decode one image file (unchanged depth/channels) or raise DatasetError naming it."""
     if not path.is_file():
-        raise DatasetError(f"image {path} not found")
+        raise DatasetError(not_found(path, "image"))
     data = np.fromfile(str(path), dtype=np.uint8)
     if data.size == 0:
         raise DatasetError(f"image {path} is empty (0 bytes)")
@@ -102,7 +150,7 @@ def read_number_rows(path: Path, min_cols: int, what: str) -> list[tuple[int, li
         DatasetError: the file is missing, holds no rows, or a row is too short.
     """
     if not path.is_file():
-        raise DatasetError(f"{what} file {path} not found")
+        raise DatasetError(not_found(path, f"{what} file"))
     rows = []
     with open(path, encoding="utf-8", errors="replace") as f:
         for lineno, line in enumerate(f, start=1):

@@ -28,11 +28,14 @@ from pathlib import Path
 import yaml
 
 from ..camera import Camera
-from ..errors import CameraError
+from ..errors import CameraError, not_found
 
 REQUIRED = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "width", "height")
 OPTIONAL = ("k3", "fps")
 PREFIXES = ("Camera.", "Camera1.")
+# ORB-SLAM3's Camera.type values this pinhole model reads ("Rectified": a rectified stereo
+# pair's left camera, pinhole without distortion); KannalaBrandt8 (fisheye) is not one.
+SUPPORTED_TYPES = ("PinHole", "Rectified")
 
 
 @dataclass(frozen=True)
@@ -72,15 +75,18 @@ def read_camera_settings(path: str | Path) -> CameraSettings:
             f"{path}:{values['fps'][1]}: fps must be positive, got {values['fps'][0]}"
         )
     k3 = values.get("k3", (0.0, None))[0]
-    camera = Camera(
-        width=int(values["width"][0]),
-        height=int(values["height"][0]),
-        fx=values["fx"][0],
-        fy=values["fy"][0],
-        cx=values["cx"][0],
-        cy=values["cy"][0],
-        dist=(values["k1"][0], values["k2"][0], values["p1"][0], values["p2"][0], k3),
-    )
+    try:
+        camera = Camera(
+            width=int(values["width"][0]),
+            height=int(values["height"][0]),
+            fx=values["fx"][0],
+            fy=values["fy"][0],
+            cx=values["cx"][0],
+            cy=values["cy"][0],
+            dist=(values["k1"][0], values["k2"][0], values["p1"][0], values["p2"][0], k3),
+        )
+    except CameraError as exc:  # an implausible value: say which file holds it
+        raise CameraError(f"{path}: {exc}") from None
     fps = values["fps"][0] if "fps" in values else None
     return CameraSettings(camera=camera, fps=fps)
 
@@ -88,6 +94,7 @@ def read_camera_settings(path: str | Path) -> CameraSettings:
 def _read_fields(path: Path) -> dict[str, tuple[float, int]]:
     """{field: (value, line)} for the required and optional fields found in the file."""
     nodes = _top_level_nodes(path)
+    _check_model(path, nodes)
     values: dict[str, tuple[float, int]] = {}
     for field in REQUIRED + OPTIONAL:
         key = next((p + field for p in PREFIXES if p + field in nodes), None)
@@ -113,10 +120,24 @@ def _read_fields(path: Path) -> dict[str, tuple[float, int]]:
     return values
 
 
+def _check_model(path: Path, nodes: dict[str, yaml.Node]) -> None:
+    """Refuse a ``Camera.type`` this pinhole model would silently misread (KannalaBrandt8)."""
+    for key in (p + "type" for p in PREFIXES):
+        node = nodes.get(key)
+        if node is None:
+            continue
+        kind = str(node.value).strip().strip("\"'") if isinstance(node, yaml.ScalarNode) else node
+        if kind not in SUPPORTED_TYPES:
+            raise CameraError(
+                f"{path}:{node.start_mark.line + 1}: {key} {kind!r} is not supported; "
+                f"expected {' or '.join(SUPPORTED_TYPES)} (radial-tangential distortion)"
+            )
+
+
 def _top_level_nodes(path: Path) -> dict[str, yaml.Node]:
     """The top-level mapping of a settings file as {key: value node}, header blanked."""
     if not path.is_file():
-        raise CameraError(f"camera file {path} not found")
+        raise CameraError(not_found(path, "camera file"))
     lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
     if lines and lines[0].startswith("%YAML"):
         lines[0] = ""  # OpenCV's "%YAML:1.0" is not a directive PyYAML accepts
@@ -130,4 +151,15 @@ def _top_level_nodes(path: Path) -> dict[str, yaml.Node]:
         ) from None
     if not isinstance(root, yaml.MappingNode):
         raise CameraError(f"{path}: expected 'Camera.fx: value' lines, found no mapping")
-    return {key.value: value for key, value in root.value if isinstance(key, yaml.ScalarNode)}
+    nodes: dict[str, yaml.Node] = {}
+    for key, value in root.value:
+        if not isinstance(key, yaml.ScalarNode):
+            continue
+        if key.value in nodes:  # YAML keeps the last silently; which one was meant?
+            first = nodes[key.value].start_mark.line + 1
+            raise CameraError(
+                f"{path}:{key.start_mark.line + 1}: {key.value} is given twice (first on line "
+                f"{first}); keep one"
+            )
+        nodes[key.value] = value
+    return nodes

@@ -16,7 +16,6 @@ import logging
 import os
 import shutil
 import tarfile
-import tempfile
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -24,6 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..errors import DownloadError
+from ..io import make_temp_dir
 from . import resolve_data_root
 from .registry import (
     DEMO_NAME,
@@ -223,7 +223,7 @@ def extract_into_place(archive: Path, target: Path) -> None:
     """
     if target.exists():
         raise DownloadError(f"{target} exists but holds no rgb.txt; remove it and run again")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".extracting", dir=target.parent))
+    tmp = make_temp_dir(target.parent, prefix=f".{target.name}.", suffix=".extracting")
     try:
         try:
             with tarfile.open(archive, "r:*") as tar:

@@ -12,12 +12,13 @@ Images are rectified, so the camera has no distortion; its size comes from the f
 from __future__ import annotations
 
 import logging
+import re
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import Camera
-from ..errors import DatasetError
+from ..errors import DatasetError, not_found
 from ..types import Trajectory
 from .base import Sequence, check_timestamps, parse_floats, read_image_file, read_number_rows
 
@@ -86,15 +87,58 @@ class KittiSequence(Sequence):
 
 
 def list_images(folder: Path) -> list[Path]:
-    """Image files of a folder sorted by name, or DatasetError when there are none."""
+    """Image files of a folder in frame order, or DatasetError when there are none.
+
+    The order is the number in the names (:func:`frame_order`), so ``0.png, 1.png, ..., 10.png``
+    stay in that order where a text sort would put ``10`` after ``1``.
+    """
     if not folder.is_dir():
-        raise DatasetError(f"image folder {folder} not found")
-    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        raise DatasetError(not_found(folder, "image folder", folder=True))
+    paths = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
     if not paths:
         raise DatasetError(
             f"{folder}: no images found (expected {', '.join(IMAGE_SUFFIXES)} files)"
         )
-    return paths
+    return frame_order(folder, paths)
+
+
+_NUMBERED = re.compile(r"^(.*?)(\d+)(\D*)$")  # a name's last number, with what is around it
+
+
+def frame_order(folder: Path, paths: list[Path]) -> list[Path]:
+    """``paths`` sorted by the number their names carry.
+
+    Names that are numbers (``000042``, ``0.png``, TUM's ``1305031102.175304``) sort by value;
+    names that differ only in one number (``frame_7``, ``frame_12``) sort by that number.
+
+    Raises:
+        DatasetError: names that give no order (``left.png``, ``b.png``, a mix of spellings)
+            or two files with the same number (``1.png``, ``01.png``).
+    """
+    stems = [p.stem for p in paths]
+    keys: list[tuple] | None = None
+    try:
+        keys = [(float(stem),) for stem in stems]
+    except ValueError:
+        parts = [_NUMBERED.match(stem) for stem in stems]
+        if all(parts) and len({(m.group(1), m.group(3)) for m in parts}) == 1:
+            keys = [(int(m.group(2)),) for m in parts]
+    if len(paths) > 1 and keys is None:
+        examples = ", ".join(sorted(p.name for p in paths)[:3])
+        raise DatasetError(
+            f"{folder}: image names give no frame order ({examples}, ...); expected names "
+            "that are numbers (000000.png, 000001.png, ...) or differ only in one number"
+        )
+    keys = keys or [(0,)]
+    if len(set(keys)) != len(keys):
+        seen: dict[tuple, str] = {}
+        for key, path in zip(keys, paths, strict=True):
+            if key in seen:
+                raise DatasetError(
+                    f"{folder}: {seen[key]} and {path.name} carry the same frame number"
+                )
+            seen[key] = path.name
+    return [p for _, p in sorted(zip(keys, paths, strict=True), key=lambda kp: kp[0])]
 
 
 def read_times(path: Path) -> np.ndarray:

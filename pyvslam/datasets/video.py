@@ -9,17 +9,22 @@ Timestamps are ``index / fps`` with fps from the argument, else the camera file'
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from ..camera import Camera
-from ..errors import CameraError, DatasetError
+from ..errors import CameraError, DatasetError, not_found
 from .base import Sequence
 from .camera_file import read_camera_settings
 
 log = logging.getLogger(__name__)
+
+# FFmpeg prints its own complaint about a file it cannot read to the terminal; the DatasetError
+# raised for it says the same in one line. A user who wants FFmpeg's words can set this.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
 DEFAULT_FPS = 30.0
 
@@ -48,7 +53,7 @@ class VideoSequence(Sequence):
         self.path = Path(path)
         self.name = name or self.path.name
         if not self.path.is_file():
-            raise DatasetError(f"video file {self.path} not found")
+            raise DatasetError(not_found(self.path, "video file"))
         self.camera, file_fps = _camera_and_fps(self.path, camera, camera_file)
         capture = self._open()
         try:

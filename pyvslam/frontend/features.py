@@ -286,6 +286,8 @@ def repeated_keypoints(kps: Keypoints, radius_px: float, max_hamming: int) -> np
     60 px marks about half the keypoints on the carpet and tiles and almost none elsewhere.
     ``max_hamming`` 0 marks none.
     """
+    if not radius_px > 0:  # the kernel cuts the image into bands radius_px high
+        raise ValueError(f"repeated_keypoints: radius_px must be > 0, got {radius_px}")
     n = len(kps)
     if n < 2 or max_hamming <= 0:
         return np.zeros(n, bool)

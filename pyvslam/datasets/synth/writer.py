@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from ...camera import Camera
 from ...errors import ConfigError, OutputError
-from ...io import write_tum
+from ...io import make_temp_dir, write_tum
 from ...types import Trajectory
 from . import textures
 from .presets import DEFAULT_FRAMES, get_preset
@@ -95,7 +95,7 @@ def render(
     photos = textures.load_photos()
     scene = spec.scene(seed, path, photos, min(1.0, width / 640.0))
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    tmp = make_temp_dir(out.parent, prefix=f".{out.name}.tmp-")
     try:
         _write_frames(tmp, Renderer(scene, camera), path, seed, progress, preset)
         _write_metadata(tmp, camera, path, spec.fps, preset, seed, bool(photos))

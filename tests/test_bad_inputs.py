@@ -1,0 +1,413 @@
+"""Unusual inputs get a clear answer: a one-line error and a non-zero exit, never a traceback, a
+crash or a silent exit 0 with nothing done.
+
+Each test gives one kind of bad input to the command line or the Python API and checks the
+answer: the exception type and the words that say what was expected, or the exit status and the
+single ``error:`` line the command line prints for it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import pyvslam
+from pyvslam import cli
+from pyvslam import config as cfg
+from pyvslam.camera import Camera
+from pyvslam.datasets import FolderSequence, open_sequence
+from pyvslam.datasets.camera_file import read_camera_settings
+from pyvslam.errors import (
+    CameraError,
+    ConfigError,
+    DatasetError,
+    SetupError,
+    UsageError,
+)
+from pyvslam.odometry import VisualOdometry
+from pyvslam.types import Frame
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "data" / "demo" / "kitti07"
+
+CAMERA = """%YAML:1.0
+Camera.type: "PinHole"
+Camera.fx: 60.0
+Camera.fy: 60.0
+Camera.cx: 32.0
+Camera.cy: 24.0
+Camera.k1: 0.0
+Camera.k2: 0.0
+Camera.p1: 0.0
+Camera.p2: 0.0
+Camera.width: 64
+Camera.height: 48
+"""
+
+
+def write_camera(path: Path, **changes: str) -> Path:
+    """CAMERA with ``Camera.<key>: value`` lines replaced (or added)."""
+    lines = [line for line in CAMERA.splitlines() if line.split(":")[0][7:] not in changes]
+    lines += [f"Camera.{key}: {value}" for key, value in changes.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def make_clip(folder: Path, names: list[str], size=(64, 48), value=None) -> Path:
+    """folder/images/<name> gray frames (frame i is filled with i, or noise) and a camera."""
+    images = folder / "images"
+    images.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i, name in enumerate(names):
+        w, h = size
+        image = np.full((h, w), i if value is None else value, np.uint8)
+        if value is None:
+            image = image + rng.integers(0, 50, (h, w), dtype=np.uint8)
+        cv2.imwrite(str(images / name), image)
+    write_camera(folder / "camera.yaml")
+    return images
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str]:
+    """(exit status, stderr) of ``python -m pyvslam ARGV`` run in this process."""
+    rc = cli.main(argv)
+    return rc, capsys.readouterr().err
+
+
+def one_error_line(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.startswith("error: ")]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+# ----------------------------------------------------------------------------- config ranges
+
+
+def test_twin_radius_zero_is_refused_not_a_crash(tmp_path):
+    """The repeated-keypoint kernel divided by the radius and crashed (exit 139)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    for value in ("0", "-1"):
+        out = tmp_path / f"r{value}"
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pyvslam",
+                "run",
+                "--set",
+                f"features.twin_radius_px={value}",
+                "--out",
+                str(out),
+                "--no-progress",
+            ],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            env=env,
+            timeout=120,
+            check=False,
+        )
+        assert proc.returncode == 1, proc.stderr
+        line = one_error_line(proc.stderr)
+        assert "'features.twin_radius_px' must be in (0, 10000]" in line
+        assert not (out / ".lock").exists()
+
+
+def test_repeated_keypoints_refuses_a_radius_that_is_not_positive():
+    from pyvslam.frontend.features import repeated_keypoints
+    from pyvslam.types import Keypoints
+
+    rng = np.random.default_rng(1)
+    kps = Keypoints(
+        points_xy=rng.uniform(0, 100, (10, 2)).astype(np.float32),
+        sizes=np.full(10, 31, np.float32),
+        octaves=np.zeros(10, np.int32),
+        angles=np.zeros(10, np.float32),
+        responses=np.ones(10, np.float32),
+        descriptors=rng.integers(0, 256, (10, 32), dtype=np.uint8),
+    )
+    assert repeated_keypoints(kps, 60.0, 20).shape == (10,)
+    for radius in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="radius_px must be > 0"):
+            repeated_keypoints(kps, radius, 20)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("features.n_features", "-5", "[1, 100000]"),
+        ("features.n_features", "0", "[1, 100000]"),
+        ("features.scale_factor", "1.0", "(1, 2]"),
+        ("features.scale_factor", "0.5", "(1, 2]"),
+        ("features.n_levels", "0", "[1, 16]"),
+        ("features.n_levels", "100", "[1, 16]"),
+        ("features.grid_cell_px", "0", "[4, 4096]"),
+        ("features.fast_threshold", "-1", "[1, 254]"),
+        ("features.edge_threshold", "1000", "[1, 100]"),
+        ("backend.fixed_keyframes", "0", "[1, 999]"),
+        ("backend.window_size", "1", "[2, 1000]"),
+        ("backend.deferred_s", "-1", "[0, 3600]"),
+        ("backend.deferred_s", "inf", "[0, 3600]"),
+        ("tracking.ratio", "inf", "(0, 1]"),
+    ],
+)
+def test_out_of_range_values_name_key_value_and_range(key, value, expected):
+    with pytest.raises(ConfigError) as info:
+        cfg.override(cfg.VOConfig(), {key: value})
+    assert f"config key {key!r} must be in {expected}, got " in str(info.value)
+
+
+def numeric_keys():
+    """(dotted key, field, default) of every int or float config key."""
+    for section in dataclasses.fields(cfg.VOConfig):
+        sub = getattr(cfg.VOConfig(), section.name)
+        for f in dataclasses.fields(sub):
+            value = getattr(sub, f.name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                yield f"{section.name}.{f.name}", f, value
+
+
+def test_nan_and_inf_are_refused_for_every_float_key():
+    floats = [key for key, _, value in numeric_keys() if isinstance(value, float)]
+    assert len(floats) == 19
+    for key in floats:
+        with pytest.raises(ConfigError, match="NaN"):
+            cfg.override(cfg.VOConfig(), {key: "nan"})
+        with pytest.raises(ConfigError, match="must be in .*got inf"):
+            cfg.override(cfg.VOConfig(), {key: "inf"})
+
+
+def test_every_numeric_key_declares_a_range_holding_its_default():
+    keys = list(numeric_keys())
+    assert len(keys) == 51
+    for key, f, value in keys:
+        rng = f.metadata.get("range")
+        assert rng is not None, f"{key} has no range"
+        assert rng.holds(value), f"{key} default {value} outside {rng}"
+
+
+def test_keys_that_limit_each_other_are_checked():
+    with pytest.raises(ConfigError, match="'backend.fixed_keyframes' .8. must be smaller than"):
+        cfg.override(cfg.VOConfig(), {"backend.fixed_keyframes": 8})
+    with pytest.raises(ConfigError, match="'features.min_fast_threshold' .30. must be at most"):
+        cfg.override(cfg.VOConfig(), {"features.min_fast_threshold": 30})
+    built = cfg.VOConfig(features=cfg.FeatureConfig(n_features=-5))  # not through override
+    with pytest.raises(ConfigError, match="'features.n_features' must be in"):
+        VisualOdometry(Camera(64, 48, 60, 60, 32, 24), built)
+
+
+def test_max_reprojection_px_is_gone():
+    with pytest.raises(ConfigError, match="unknown config key 'mapping.max_reprojection_px'"):
+        cfg.override(cfg.VOConfig(), {"mapping.max_reprojection_px": 2.5})
+
+
+def test_edge_threshold_that_covers_the_image_is_refused():
+    camera = Camera(64, 48, 60, 60, 32, 24)
+    with pytest.raises(ConfigError, match="'features.edge_threshold' .30. leaves no room"):
+        VisualOdometry(camera, {"features.edge_threshold": 30})
+
+
+def test_duplicated_key_in_a_config_file(tmp_path):
+    path = tmp_path / "mine.yaml"
+    path.write_text("features:\n  n_features: 100\n  n_features: 200\n")
+    with pytest.raises(ConfigError, match=r"mine.yaml:3: key 'n_features' is given twice"):
+        cfg.load_yaml(path)
+
+
+# ----------------------------------------------------------------------------- image folders
+
+
+def test_numbered_frames_are_read_in_number_order(tmp_path):
+    images = make_clip(tmp_path / "clip", [f"{i}.png" for i in range(40)])
+    seq = FolderSequence(images)
+    assert [p.name for p in seq.image_paths] == [f"{i}.png" for i in range(40)]
+    assert [int(seq.frame(i).image.min()) for i in (0, 2, 10, 39)] == [0, 2, 10, 39]
+
+
+def test_names_that_give_no_order_are_refused(tmp_path):
+    images = make_clip(tmp_path / "clip", ["left.png", "right.png", "3.png"])
+    with pytest.raises(DatasetError, match="image names give no frame order"):
+        FolderSequence(images)
+
+
+def test_two_files_with_one_number_are_refused(tmp_path):
+    images = make_clip(tmp_path / "clip", ["1.png", "01.png"])
+    with pytest.raises(DatasetError, match="carry the same frame number"):
+        FolderSequence(images)
+
+
+# ----------------------------------------------------------------------------- set-up
+
+
+@pytest.mark.parametrize(
+    ("camera", "message"),
+    [
+        ({"width": "80"}, "image is 64x48, camera expects 80x48"),
+        ({"width": "48", "height": "64", "cx": "24", "cy": "32"}, "width and height swapped"),
+    ],
+)
+def test_camera_of_another_size_stops_before_the_first_frame(tmp_path, capsys, camera, message):
+    images = make_clip(tmp_path / "clip", [f"{i:06d}.png" for i in range(5)])
+    write_camera(tmp_path / "clip" / "camera.yaml", **camera)
+    out = tmp_path / "out"
+    rc, err = run_cli(["run", "--images", str(images), "--out", str(out), "--no-progress"], capsys)
+    assert rc == 1 and message in one_error_line(err)
+    assert not out.exists()  # stopped before the results folder was made
+
+
+def test_float_tiff_frames_stop_before_the_first_frame(tmp_path):
+    images = make_clip(tmp_path / "clip", ["000000.png"])
+    (images / "000000.png").unlink()
+    cv2.imwrite(str(images / "000000.tif"), np.full((48, 64), 0.5, np.float32))
+    with pytest.raises(SetupError, match="expected an 8- or 16-bit integer image, got float32"):
+        pyvslam.run(images=images, write=False)
+
+
+def test_a_run_that_poses_nothing_exits_non_zero_with_the_reason(tmp_path, capsys):
+    images = make_clip(tmp_path / "clip", [f"{i:06d}.png" for i in range(4)], value=0)
+    out = tmp_path / "out"
+    rc, err = run_cli(["run", "--images", str(images), "--out", str(out), "--no-progress"], capsys)
+    line = one_error_line(err)
+    assert rc == 1 and "no frame was posed (4 NOT_INITIALIZED)" in line
+    assert (out / "run.json").is_file() and not (out / ".lock").exists()
+
+
+def test_twelve_bit_data_in_sixteen_bit_files_is_scaled_by_its_depth(tmp_path):
+    images = make_clip(tmp_path / "clip", ["0.png", "1.png"])
+    twelve = np.tile(np.linspace(0, 4095, 64).astype(np.uint16), (48, 1))
+    for name in ("0.png", "1.png"):
+        cv2.imwrite(str(images / name), twelve)
+    image = FolderSequence(images).frame(1).image
+    assert image.max() == 255 and image.min() == 0  # not >> 8 to 0..15
+
+
+# ----------------------------------------------------------------------------- camera files
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"fx": "0.001"}, "field of view"),
+        ({"cx": "5000"}, "principal point cx=5000.0 lies outside the image"),
+        ({"k1": "50"}, "distortion k1=50.0 is beyond what a lens has"),
+        ({"type": '"KannalaBrandt8"'}, "Camera.type 'KannalaBrandt8' is not supported"),
+    ],
+)
+def test_implausible_camera_files_are_refused(tmp_path, changes, message):
+    path = write_camera(tmp_path / "camera.yaml", **changes)
+    with pytest.raises(CameraError, match="camera.yaml") as info:
+        read_camera_settings(path)
+    assert message in str(info.value)
+
+
+def test_duplicated_key_in_a_camera_file(tmp_path):
+    path = tmp_path / "camera.yaml"
+    path.write_text(CAMERA + "Camera.fx: 61.0\n")
+    with pytest.raises(
+        CameraError,
+        match=r"camera.yaml:13: Camera.fx is given twice .first on "
+        r"line 3",
+    ):
+        read_camera_settings(path)
+
+
+# ----------------------------------------------------------------------------- Python API
+
+
+def test_run_takes_a_path_as_the_sequence(tmp_path):
+    images = make_clip(tmp_path / "clip", ["0.png"])
+    seq = open_sequence(images.parent)
+    assert seq.family == "folder" and len(seq) == 1
+    with pytest.raises(DatasetError, match="sequence path .*missing not found"):
+        pyvslam.run(tmp_path / "missing", write=False)
+
+
+def test_visual_odometry_takes_a_dict_as_run_does():
+    vo = VisualOdometry(Camera(64, 48, 60, 60, 32, 24), {"features.n_features": 300})
+    assert vo.config.features.n_features == 300
+    with pytest.raises(ConfigError, match="config must be a VOConfig, a dict"):
+        VisualOdometry(Camera(64, 48, 60, 60, 32, 24), 5)
+
+
+def test_process_refuses_what_it_cannot_use():
+    vo = VisualOdometry(Camera(64, 48, 60, 60, 32, 24), {"backend.helper_process": False})
+    black = np.zeros((48, 64), np.uint8)
+    with pytest.raises(DatasetError, match=r"expected a uint8 gray image of shape \(48, 64\)"):
+        vo.process(Frame(0, 0.0, np.zeros((64, 48), np.uint8)))
+    with pytest.raises(DatasetError, match="must be finite"):
+        vo.process(Frame(0, float("nan"), black))
+    with pytest.raises(TypeError, match="takes a Frame"):
+        vo.process(black)
+    vo.process(Frame(0, 1.0, black))
+    with pytest.raises(DatasetError, match="not before the previous frame's"):
+        vo.process(Frame(1, 0.5, black))
+    vo.finish()
+    with pytest.raises(UsageError, match="process.. after finish"):
+        vo.process(Frame(2, 2.0, black))
+
+
+@pytest.mark.parametrize("seed", [-1, 2**40, 1.5])
+def test_seeds_outside_the_rng_range_are_refused(tmp_path, capsys, seed):
+    with pytest.raises(ConfigError, match=r"seed must be an integer in \[0, 2147483647\]"):
+        pyvslam.run(write=False, seed=seed)
+
+
+# ----------------------------------------------------------------------------- messages
+
+
+def test_messages_say_what_kind_of_path_was_expected(tmp_path, capsys):
+    rc, err = run_cli(
+        ["run", "--video", str(tmp_path), "--camera", str(DEMO / "camera.yaml")], capsys
+    )
+    assert rc == 1 and "is a folder; expected a file" in one_error_line(err)
+    rc, err = run_cli(
+        ["eval", "--est", str(tmp_path), "--gt", str(DEMO / "groundtruth.txt")], capsys
+    )
+    assert rc == 1 and "is a folder; expected a file" in one_error_line(err)
+    rc, err = run_cli(["run", "--seq", str(tmp_path / "nothing")], capsys)
+    assert rc == 1 and "sequence path" in one_error_line(err) and "not found" in err
+
+
+def test_a_kitti_sequence_folder_given_as_a_path(tmp_path):
+    folder = tmp_path / "KITTI" / "sequences" / "04"
+    (folder / "image_0").mkdir(parents=True)
+    for i in range(3):
+        cv2.imwrite(str(folder / "image_0" / f"{i:06d}.png"), np.full((48, 64), i, np.uint8))
+    (folder / "times.txt").write_text("0.0\n0.1\n0.2\n")
+    (folder / "calib.txt").write_text("P0: 60 0 32 0 0 60 24 0 0 0 1 0\n")
+    seq = open_sequence(str(folder))
+    assert seq.family == "KITTI" and seq.name == "KITTI/04" and len(seq) == 3
+    loose = tmp_path / "copy_of_04"
+    folder.rename(loose)
+    with pytest.raises(DatasetError, match="looks like a KITTI sequence"):
+        open_sequence(str(loose))
+
+
+def test_ffmpeg_says_nothing_of_its_own(tmp_path):
+    video = tmp_path / "broken.mp4"
+    video.write_bytes(b"not a video at all")
+    write_camera(tmp_path / "camera.yaml")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env.pop("OPENCV_FFMPEG_LOGLEVEL", None)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pyvslam", "run", "--video", str(video)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.splitlines() == [
+        f"error: video file {video} cannot be opened (not a video, or a codec the bundled "
+        "FFmpeg lacks)"
+    ]
