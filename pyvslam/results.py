@@ -28,6 +28,10 @@ from typing import Any
 from .errors import OutputError
 
 LOCK_NAME = ".lock"
+OUTPUT_NAMES = ("trajectory.tum", "trajectory.kitti", "keyframes.tum", "map.ply", "run.json",
+                "ate.json", "trajectory.png", "ate_over_time.png")
+# io.atomic_write writes ".<name>.<8 random characters>.tmp" first, then renames it
+TEMP_EXTRA = len("." + ".12345678.tmp")
 MIN_FREE_BYTES = 20 * 1024 * 1024  # a run writes a few MB at most; refuse when less is free
 
 
@@ -77,6 +81,7 @@ def claim(path: Path, overwrite: bool = False) -> OutputFolder:
             another live run holds it, or it already holds a finished run and not ``overwrite``.
     """
     path = Path(path)
+    _check_names_fit(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -95,6 +100,29 @@ def claim(path: Path, overwrite: bool = False) -> OutputFolder:
             "choose another --out or pass --overwrite"
         )
     return OutputFolder(path=path, lock=lock)
+
+
+def _check_names_fit(path: Path) -> None:
+    """Every output file's (temporary) path fits the OS limits, checked before the first frame.
+
+    A folder name just under the limit would otherwise lose the run when its last file is
+    written.
+    """
+    folder = os.fsencode(str(path.absolute()))
+    limits_at = next((p for p in [path, *path.parents] if p.exists()), Path("."))
+    try:
+        name_max = os.pathconf(limits_at, "PC_NAME_MAX")
+        path_max = os.pathconf(limits_at, "PC_PATH_MAX")
+    except (OSError, ValueError):  # the OS does not say: the common Linux limits
+        name_max, path_max = 255, 4096
+    longest = max(len(os.fsencode(name)) for name in OUTPUT_NAMES) + TEMP_EXTRA
+    too_long = [part for part in path.parts if len(os.fsencode(part)) > name_max]
+    if too_long or longest > name_max or len(folder) + 1 + longest >= path_max:
+        raise OutputError(
+            f"results folder {str(path)[:60]}... is too long: its files' paths would be "
+            f"{len(folder) + 1 + longest} bytes, the limit is {path_max - 1} (and {name_max} "
+            "per name); choose a shorter --out"
+        )
 
 
 def _take_lock(lock: Path) -> None:

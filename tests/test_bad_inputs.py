@@ -411,3 +411,57 @@ def test_ffmpeg_says_nothing_of_its_own(tmp_path):
         f"error: video file {video} cannot be opened (not a video, or a codec the bundled "
         "FFmpeg lacks)"
     ]
+
+
+# ----------------------------------------------------------------------------- results folder
+
+
+def test_a_vo_refusing_its_setup_leaves_no_lock(tmp_path):
+    images = make_clip(tmp_path / "clip", ["0.png", "1.png"])
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match="leaves no room to detect"):
+        pyvslam.run(images=images, out=out, config={"features.edge_threshold": 30})
+    assert not out.exists()
+
+
+def test_an_output_path_too_long_for_its_files_is_refused_before_the_first_frame(tmp_path):
+    from pyvslam.errors import OutputError
+    from pyvslam.results import claim
+
+    # 20 bytes under the limit: the folder itself fits, its files' temporary names do not
+    folder, target = tmp_path.absolute(), 4096 - 20
+    while len(str(folder)) < target:
+        folder = folder / ("d" * min(200, target - len(str(folder)) - 1))
+    assert len(os.fsencode(str(folder))) == target
+    with pytest.raises(OutputError, match="is too long: its files' paths would be"):
+        claim(folder)
+    assert not folder.exists()
+
+
+def test_written_files_and_folders_follow_the_umask(tmp_path):
+    from pyvslam.io import atomic_write, make_temp_dir
+
+    old = os.umask(0o022)
+    try:
+        with atomic_write(tmp_path / "a.txt") as fh:
+            fh.write("x")
+        assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
+        assert make_temp_dir(tmp_path, "t").stat().st_mode & 0o777 == 0o755
+        os.umask(0o027)
+        with atomic_write(tmp_path / "b.txt") as fh:
+            fh.write("x")
+        assert (tmp_path / "b.txt").stat().st_mode & 0o777 == 0o640
+    finally:
+        os.umask(old)
+
+
+def test_synth_folders_follow_the_umask(tmp_path):
+    from pyvslam.datasets import synth
+
+    old = os.umask(0o022)
+    try:
+        out = synth.render(tmp_path / "s", frames=2, width=64, height=48)
+    finally:
+        os.umask(old)
+    assert out.stat().st_mode & 0o777 == 0o755
+    assert (out / "groundtruth.txt").stat().st_mode & 0o777 == 0o644
