@@ -8,11 +8,12 @@ every frame after detection and before matching, and validates what it returns.
 from __future__ import annotations
 
 import importlib
+import json
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import FilterError
+from .errors import FilterError, interrupt_in_chain
 
 
 @runtime_checkable
@@ -47,8 +48,10 @@ def _import_class(spec: str) -> Any:
     module_name, _, attr = spec.partition(":")
     try:
         module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise FilterError(f"filter {spec!r}: cannot import module {module_name!r} ({exc})") from None
+    except Exception as exc:  # ImportError, or the module's own SyntaxError/error at import
+        raise FilterError(
+            f"filter {spec!r}: cannot import module {module_name!r} ({type(exc).__name__}: {exc})"
+        ) from None
     try:
         return getattr(module, attr)
     except AttributeError:
@@ -87,11 +90,48 @@ def make_filter(spec: str | None, args: dict[str, str] | None = None) -> Keypoin
         flt = cls.from_args(args) if hasattr(cls, "from_args") else cls(**args)
     except FilterError:
         raise
-    except (TypeError, ValueError) as exc:
+    except Exception as exc:  # the filter's own code refused its arguments, in its own words
         raise FilterError(f"filter {spec!r}: bad arguments {args}: {exc}") from None
     if not isinstance(flt, KeypointFilter):
         raise FilterError(f"filter {spec!r} has no name attribute or keep() method")
     return flt
+
+
+def call_filter(flt: KeypointFilter, method: str, *args: Any) -> Any:
+    """``flt.<method>(*args)``; whatever it raises becomes a FilterError naming the filter.
+
+    A filter is the user's code: its own error must still reach the command line as one line
+    saying which filter and which call failed (the original stays chained as the cause).
+    """
+    try:
+        return getattr(flt, method)(*args)
+    except FilterError:
+        raise
+    except Exception as exc:
+        if interrupt_in_chain(exc) is not None:  # Ctrl-C inside compiled code: not the filter's
+            raise
+        name = getattr(flt, "name", type(flt).__name__)
+        raise FilterError(f"filter {name!r}: {method}() raised {type(exc).__name__}: {exc}") from exc
+
+
+def validate_stats(flt: KeypointFilter, stats: Any) -> dict | None:
+    """Check a filter's ``stats()``: None or a dict that ``run.json`` can hold, else FilterError."""
+    name = getattr(flt, "name", type(flt).__name__)
+    if stats is None:
+        return None
+    if not isinstance(stats, dict):
+        raise FilterError(f"filter {name!r} stats() returned {type(stats).__name__}; expected a dict")
+    from .io import to_jsonable
+
+    for key, value in stats.items():
+        try:
+            json.dumps(to_jsonable({key: value}), allow_nan=False)
+        except (TypeError, ValueError):
+            raise FilterError(
+                f"filter {name!r} stats() returned {key!r}: {type(value).__name__}, which "
+                "run.json cannot hold; return numbers, strings, lists or dicts of them"
+            ) from None
+    return stats
 
 
 def validate_keep_mask(flt: KeypointFilter, mask: Any, n: int) -> np.ndarray:

@@ -36,7 +36,13 @@ from .camera import Camera
 from .config import VOConfig, check_camera_fits, check_seed
 from .config import resolve as resolve_config
 from .errors import DatasetError, UsageError
-from .filters import KeypointFilter, validate_detection_mask, validate_keep_mask
+from .filters import (
+    KeypointFilter,
+    call_filter,
+    validate_detection_mask,
+    validate_keep_mask,
+    validate_stats,
+)
 from .frontend.features import OrbExtractor
 from .frontend.initializer import TwoViewResult, initialize_two_view
 from .frontend.matching import match_brute_force
@@ -202,7 +208,7 @@ class VisualOdometry:
         """
         flt = self.keypoint_filter
         if flt is not None and hasattr(flt, "on_frame"):
-            flt.on_frame(frame.index, frame.timestamp)  # a filter that must know which frame
+            call_filter(flt, "on_frame", frame.index, frame.timestamp)  # it must know which frame
         t0 = time.perf_counter()
         kps, n_repeated = self._detect(frame.image, corners)
         detect_ms = _ms(t0) + (corners.ms if corners is not None else 0.0)
@@ -290,7 +296,7 @@ class VisualOdometry:
         mask = None
         if self._uses_detection_mask():
             flt = self.keypoint_filter
-            mask = validate_detection_mask(flt, flt.detection_mask(image), image.shape)
+            mask = validate_detection_mask(flt, call_filter(flt, "detection_mask", image), image.shape)
         lo, hi, _, _ = cv2.minMaxLoc(image)
         if hi - lo < 2:  # blank frame: nothing to detect (minMaxLoc: 10x cheaper than std)
             return Keypoints.empty(), 0
@@ -301,8 +307,9 @@ class VisualOdometry:
         flt = self.keypoint_filter
         if flt is None:
             return kps, None
-        keep = validate_keep_mask(flt, flt.keep(image, kps.points_xy, kps.sizes), len(kps))
-        stats = flt.stats() if hasattr(flt, "stats") else None
+        keep = call_filter(flt, "keep", image, kps.points_xy, kps.sizes)
+        keep = validate_keep_mask(flt, keep, len(kps))
+        stats = validate_stats(flt, call_filter(flt, "stats")) if hasattr(flt, "stats") else None
         return kps.subset(keep), stats
 
     # ---- initialization -----------------------------------------------------------------

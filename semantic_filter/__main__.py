@@ -37,9 +37,19 @@ def _patches(args: argparse.Namespace) -> int:
     return 0
 
 
+# What matplotlib writes without extra packages; checked first so a wrong name fails at once.
+PICTURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg")
+
+
 def _show(args: argparse.Namespace) -> int:
     from .show import show_classes
 
+    if Path(args.out).suffix.lower() not in PICTURE_SUFFIXES:
+        raise GgcmError(f"--out {args.out}: expected a {', '.join(PICTURE_SUFFIXES)} file name")
+    try:
+        drop = [int(c) for c in args.classes.split(",")] if args.classes else None
+    except ValueError:
+        raise GgcmError(f"--classes must be like 6 or 5,6, got {args.classes!r}") from None
     if args.image:
         import cv2
 
@@ -48,11 +58,13 @@ def _show(args: argparse.Namespace) -> int:
             raise GgcmError(f"{args.image}: not found or not an image")
         what = Path(args.image).name
     elif args.seq:
-        image = _open(args).frame(args.frame).image
+        seq = _open(args)
+        if not 0 <= args.frame < len(seq):
+            raise GgcmError(f"--frame {args.frame}: {args.seq} has frames 0..{len(seq) - 1}")
+        image = seq.frame(args.frame).image
         what = f"{args.seq} frame {args.frame}"
     else:
         raise GgcmError("show needs --image IMG or --seq NAME [--frame I]")
-    drop = [int(c) for c in args.classes.split(",")] if args.classes else None
     stats = show_classes(
         image,
         args.out,

@@ -19,6 +19,10 @@ from .ggcm import GgcmError, as_gray, check_params, class_count, ggcm_classes, g
 log = logging.getLogger(__name__)
 
 ARG_KEYS = ("classes", "l", "th", "n", "stride")
+# The largest patch side: the paper's 33 px describe a keypoint's neighbourhood; the cost grows
+# with n squared per keypoint (n = 1001 took 150 s for 30 frames), and a patch this wide is no
+# longer the keypoint's own texture.
+MAX_PATCH_PX = 129
 
 
 class GgcmFilter:
@@ -44,6 +48,11 @@ class GgcmFilter:
         stride: int = 16,
     ):
         check_params(n, l, th)
+        if n % 2 == 0 or n > MAX_PATCH_PX:  # an even patch has no centre pixel to sit on
+            raise GgcmError(
+                f"patch size n={n} must be odd (the keypoint is its centre pixel) and at "
+                f"most {MAX_PATCH_PX} px"
+            )
         if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
             raise GgcmError(f"stride must be a positive number of pixels, got {stride!r}")
         self.l, self.th, self.n, self.stride = int(l), float(th), int(n), int(stride)

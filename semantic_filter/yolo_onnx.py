@@ -305,6 +305,11 @@ class YoloFilter:
         path = Path(model) if model is not None else DEFAULT_MODEL
         if every < 1:
             raise ValueError(f"every={every}: expected an integer >= 1")
+        if threads < 1:
+            raise ValueError(f"threads={threads}: expected an integer >= 1")
+        for key, value in (("conf", conf), ("iou", iou)):
+            if not 0.0 <= value <= 1.0:  # a score and an overlap: NaN fails this too
+                raise ValueError(f"{key}={value}: expected a number in [0, 1]")
         self.detector = Detector(path, threads=threads, conf=conf, iou=iou)
         info = self.detector.info
         if info.nc != nc:

@@ -465,3 +465,244 @@ def test_synth_folders_follow_the_umask(tmp_path):
         os.umask(old)
     assert out.stat().st_mode & 0o777 == 0o755
     assert (out / "groundtruth.txt").stat().st_mode & 0o777 == 0o644
+
+
+# ----------------------------------------------------------------------------- filters
+
+
+class RaisingFilter:
+    """A user's filter whose keep() fails (imported by name: ``tests.test_bad_inputs:...``)."""
+
+    name = "raising"
+
+    def keep(self, image, points_xy, sizes):
+        raise RuntimeError("my filter broke")
+
+
+class OddStatsFilter:
+    """A user's filter whose stats() hold something run.json cannot."""
+
+    name = "odd_stats"
+
+    def keep(self, image, points_xy, sizes):
+        return np.ones(len(points_xy), bool)
+
+    def stats(self):
+        return {"kept": 3, "when": object()}
+
+
+def test_a_filter_whose_keep_raises_is_one_line(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc, err = run_cli(
+        [
+            "run",
+            "--filter",
+            "tests.test_bad_inputs:RaisingFilter",
+            "--max-frames",
+            "2",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capsys,
+    )
+    line = one_error_line(err)
+    assert rc == 1 and "filter 'raising': keep() raised RuntimeError: my filter broke" in line
+    assert (out / "run.json").is_file()  # the partial results are still written
+
+
+def test_stats_that_run_json_cannot_hold_are_refused_and_run_json_is_written(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc, err = run_cli(
+        [
+            "run",
+            "--filter",
+            "tests.test_bad_inputs:OddStatsFilter",
+            "--max-frames",
+            "2",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capsys,
+    )
+    line = one_error_line(err)
+    assert rc == 1 and "stats() returned 'when': object, which run.json cannot hold" in line
+    assert '"partial": true' in (out / "run.json").read_text()
+
+
+def test_a_filter_module_with_a_syntax_error(tmp_path, capsys, monkeypatch):
+    (tmp_path / "broken_filter_mod.py").write_text("def keep(:\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    rc, err = run_cli(
+        ["run", "--filter", "broken_filter_mod:Thing", "--out", str(tmp_path / "out")], capsys
+    )
+    line = one_error_line(err)
+    assert rc == 1 and "cannot import module 'broken_filter_mod' (SyntaxError" in line
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            {"n": "1001"},
+            "patch size n=1001 must be odd (the keypoint is its centre pixel) and at most 129 px",
+        ),
+        ({"n": "34"}, "patch size n=34 must be odd"),
+    ],
+)
+def test_absurd_ggcm_arguments_are_refused(args, message):
+    from pyvslam.errors import FilterError
+    from pyvslam.filters import make_filter
+
+    with pytest.raises(FilterError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        make_filter("ggcm", args)
+    assert make_filter("ggcm", {"n": "129"}).n == 129
+
+
+@pytest.mark.parametrize(("key", "value"), [("conf", "1.5"), ("conf", "-0.1"), ("iou", "nan")])
+def test_yolo_scores_outside_zero_to_one_are_refused(key, value):
+    from pyvslam.errors import FilterError
+    from pyvslam.filters import make_filter
+
+    with pytest.raises(FilterError, match=rf"{key}={value}: expected a number in \[0, 1\]"):
+        make_filter("yolo", {key: value})
+
+
+def test_semantic_filter_show_refuses_a_frame_out_of_range_and_a_picture_type(tmp_path, capsys):
+    from semantic_filter.__main__ import main as sf_main
+
+    rc = sf_main(["show", "--seq", "demo", "--frame", "5000", "--out", str(tmp_path / "a.png")])
+    assert rc == 1 and "--frame 5000: demo has frames 0..99" in one_error_line(
+        capsys.readouterr().err
+    )
+    rc = sf_main(["show", "--seq", "demo", "--out", str(tmp_path / "a.xyz")])
+    assert rc == 1 and "a.xyz: expected a .png" in one_error_line(capsys.readouterr().err)
+    assert not list(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------------------- ablate
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--seq", "KITTI/99"], "KITTI sequence '99' is not one of 00..21"),
+        (["--seq", "demo", "--filters", "none,ggcm:n=1000"], "patch size n=1000 must be odd"),
+        (["--seq", "demo", "--set", "features.n_features=-5"], "'features.n_features' must be"),
+        (["--seq", "demo", "--base-seed", "-3"], "seed must be an integer"),
+    ],
+)
+def test_ablate_checks_every_input_before_the_first_run(tmp_path, capsys, extra, message):
+    out = tmp_path / "abl"
+    rc, err = run_cli(
+        [
+            "ablate",
+            *extra,
+            "--runs",
+            "2",
+            "--max-frames",
+            "3",
+            "--out",
+            str(out),
+            "--executor",
+            "serial",
+            "--no-progress",
+        ],
+        capsys,
+    )
+    assert rc == 1 and message in one_error_line(err)
+    assert not (out / "runs").exists()
+
+
+def test_ablate_exits_non_zero_when_a_run_failed(tmp_path, capsys):
+    out = tmp_path / "abl"
+    rc, err = run_cli(
+        [
+            "ablate",
+            "--seq",
+            "demo",
+            "--filters",
+            "none,tests.test_bad_inputs:RaisingFilter",
+            "--runs",
+            "1",
+            "--max-frames",
+            "3",
+            "--out",
+            str(out),
+            "--executor",
+            "serial",
+            "--no-progress",
+        ],
+        capsys,
+    )
+    assert rc == 1 and "1 of 2 runs failed" in one_error_line(err)
+    assert (out / "report.md").is_file()
+
+
+# ----------------------------------------------------------------------------- downloads, synth
+
+
+def test_download_refuses_a_base_url_that_is_no_url(tmp_path, capsys):
+    rc, err = run_cli(
+        ["download", "TUM/fr1_xyz", "--data-root", str(tmp_path), "--base-url", "notaurl"], capsys
+    )
+    assert rc == 1 and "--base-url 'notaurl' is not a URL" in one_error_line(err)
+    rc, err = run_cli(
+        ["download", "TUM/fr1_xyz", "--data-root", str(tmp_path), "--sha256", "xyz"], capsys
+    )
+    assert rc == 1 and "is not a sha256 digest" in one_error_line(err)
+
+
+def test_download_and_synth_into_a_folder_that_cannot_be_made(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    rc, err = run_cli(
+        [
+            "download",
+            "TUM/fr1_xyz",
+            "--data-root",
+            str(blocker / "data"),
+            "--base-url",
+            "http://127.0.0.1:9/none",
+        ],
+        capsys,
+    )
+    assert rc == 1 and "cannot create the download folder" in one_error_line(err)
+    rc, err = run_cli(
+        [
+            "synth",
+            "--out",
+            str(blocker / "s"),
+            "--frames",
+            "2",
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--no-progress",
+        ],
+        capsys,
+    )
+    assert rc == 1 and "cannot write synth output" in one_error_line(err)
+
+
+def test_synth_refuses_a_size_it_has_no_memory_for(tmp_path, capsys, monkeypatch):
+    from pyvslam.datasets.synth import writer
+
+    monkeypatch.setattr(writer, "available_memory", lambda: 8 * 2**30)
+    rc, err = run_cli(
+        ["synth", "--out", str(tmp_path / "s"), "--width", "20000", "--height", "20000"], capsys
+    )
+    assert rc == 1 and one_error_line(err) == (
+        "error: synth 20000x20000: rendering needs about 52.3 GiB of memory, 8.0 GiB is "
+        "available; choose a smaller --width/--height"
+    )
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("seed", ["-1", str(2**40)])
+def test_synth_refuses_a_seed_outside_the_rng_range(tmp_path, capsys, seed):
+    rc, err = run_cli(["synth", "--out", str(tmp_path / "s"), "--seed", seed], capsys)
+    assert rc == 1 and "seed must be an integer in [0, 2147483647]" in one_error_line(err)

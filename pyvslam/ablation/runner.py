@@ -120,6 +120,30 @@ def load_outcome(root: Path, job: Job) -> dict[str, Any] | None:
         return None
 
 
+def check_inputs(plan: Plan) -> None:
+    """Every sequence, filter and setting of ``plan``, checked as :func:`pyvslam.run` would.
+
+    Done once before the first run: a misspelt ``--seq``, a filter argument or a ``--set`` it
+    refuses would otherwise fail every run it is in, one after the other, minutes apart.
+
+    Raises:
+        PyVslamError: the first input that a run would refuse (the message names it).
+    """
+    from ..config import check_camera_fits, check_seed, resolve
+    from ..datasets import open_sequence
+    from ..filters import make_filter
+
+    config = resolve(plan.config or None)
+    check_seed(plan.base_seed)
+    check_seed(plan.base_seed + plan.runs - 1)
+    for name in plan.sequences:
+        sequence = open_sequence(name, data_root=plan.data_root)
+        sequence.check_setup()
+        check_camera_fits(sequence.camera, config)
+    for spec in plan.filters:
+        make_filter(spec.name, spec.args_dict)
+
+
 def _check_plan(root: Path, plan: Plan, write: bool = True) -> None:
     """Refuse to resume with settings that change the numbers; record the plan otherwise."""
     path = root / PLAN_FILE
@@ -195,14 +219,18 @@ def ablate(
         report: write ``report.md``, the CSV tables and the plots at the end.
         progress: show a progress bar over all runs.
         run_fn: replaces :func:`pyvslam.run` (tests); must be picklable for worker processes.
+            The inputs are checked before the first run (:func:`check_inputs`) only for
+            :func:`pyvslam.run`, whose checks they are.
     Returns:
-        An :class:`AblationResult`.
+        An :class:`AblationResult`; ``n_failed`` counts the runs that failed.
     """
     from ..results import claim
 
     root = Path(out)
     if run_nothing and not (root / PLAN_FILE).exists():
         raise ConfigError(f"{root} holds no ablation ({PLAN_FILE} not found); nothing to report")
+    if not run_nothing and run_fn is None:
+        check_inputs(plan)
     # One ablation runs in a folder at a time; a report-only call only reads the runs (and
     # writes its files atomically), so it may look at an ablation still going.
     folder = None if run_nothing else claim(root)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..config import parse_key_values
 
@@ -57,4 +58,8 @@ def main(args: argparse.Namespace) -> int:
                     address=args.address, retry_failed=args.retry_failed,
                     run_nothing=args.report_only, progress=not args.no_progress)
     print(result.summary())
+    if result.n_failed:  # the report is written, but the ablation is not what was asked for
+        print(f"error: {result.n_failed} of {len(result.outcomes)} runs failed; each one's "
+              f"error is in its outcome.json under {result.out_dir / 'runs'}", file=sys.stderr)
+        return 1
     return 0

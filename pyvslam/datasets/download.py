@@ -1,8 +1,8 @@
 """Fetch a TUM RGB-D archive from the dataset authors' server (the only network code in pyvslam).
 
 The download goes to ``<root>/TUM/<folder>.tgz.part`` and resumes from it (HTTP Range) when
-run again; the size is checked against Content-Length and the sha256 against a known or given
-digest; the archive is extracted into a temporary folder beside the target and renamed into
+run again; the size is checked against Content-Length and the sha256 against a given digest
+(``--sha256``) or a recorded one (``registry.KNOWN_SHA256``, which holds none yet); the archive is extracted into a temporary folder beside the target and renamed into
 place, so a half-done download never looks like a complete sequence.
 KITTI's archives are large and behind a registration page: :func:`download` explains how to get
 them instead.
@@ -17,6 +17,7 @@ import os
 import shutil
 import tarfile
 import urllib.error
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -78,22 +79,57 @@ def download(
             f"{name!r} is not a registered TUM RGB-D sequence; see "
             "`python -m pyvslam datasets --all` for the names"
         )
+    url = tum_archive_url(canon, check_base_url(base_url))
+    expected = check_sha256(sha256) or KNOWN_SHA256.get(canon)
     target = sequence_path(canon, root)
     if (target / "rgb.txt").is_file():
         log.info("%s is already in %s", canon, target)
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
+    _make_writable_folder(target.parent)
     part = target.parent / f"{target.name}.tgz.part"
-    url = tum_archive_url(canon, base_url)
     log.info("downloading %s to %s", url, part)
     fetch(url, part, progress=progress)
-    expected = sha256 or KNOWN_SHA256.get(canon)
     if expected:
         verify_sha256(part, expected)
+    else:
+        log.warning("%s: no sha256 is known for this archive (pass --sha256 to check one); "
+                    "only its size was checked", url)
     extract_into_place(part, target)
     part.unlink()
     log.info("%s is ready in %s", canon, target)
     return target
+
+
+def check_base_url(base_url: str | None) -> str | None:
+    """``base_url`` if it is an http(s) or file URL with a place in it, else DownloadError."""
+    if base_url is None:
+        return None
+    parts = urllib.parse.urlsplit(base_url)
+    if parts.scheme not in ("http", "https", "file") or not (parts.netloc or parts.path):
+        raise DownloadError(
+            f"--base-url {base_url!r} is not a URL; expected http(s)://host/path of a mirror "
+            "laid out like https://cvg.cit.tum.de/rgbd/dataset"
+        )
+    return base_url
+
+
+def check_sha256(sha256: str | None) -> str | None:
+    """``sha256`` as 64 lower-case hex digits, else DownloadError."""
+    if sha256 is None:
+        return None
+    text = sha256.strip().lower()
+    if len(text) != 64 or any(c not in "0123456789abcdef" for c in text):
+        raise DownloadError(f"--sha256 {sha256!r} is not a sha256 digest (64 hex digits)")
+    return text
+
+
+def _make_writable_folder(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DownloadError(f"cannot create the download folder {folder}: {exc.strerror}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise DownloadError(f"the download folder {folder} is not writable")
 
 
 def kitti_instructions(name: str, root: Path) -> str:

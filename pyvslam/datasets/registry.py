@@ -42,8 +42,9 @@ DEMO_NAME = "demo"
 
 TUM_BASE_URL = "https://cvg.cit.tum.de/rgbd/dataset"
 
-# sha256 of official archives, keyed by canonical name. Empty until someone records a digest
-# measured on a real download; download() checks against it whenever an entry exists.
+# sha256 of official archives, keyed by canonical name. The TUM server publishes no digests and
+# none has been recorded from a real download, so this is empty: download() checks the size the
+# server announces, and a digest only when one is given (--sha256) or recorded here.
 KNOWN_SHA256: dict[str, str] = {}
 
 # "fre1" must be tried before "fr1", and the optional "rgbd_dataset_" prefix before both.

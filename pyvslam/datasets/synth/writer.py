@@ -19,6 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ...camera import Camera
+from ...config import check_seed
 from ...errors import ConfigError, OutputError
 from ...io import make_temp_dir, write_tum
 from ...types import Trajectory
@@ -40,6 +41,37 @@ def camera_for(width: int = 640, height: int = 480) -> Camera:
         raise ConfigError(f"synth image size must be at least 16x16 pixels, got {width}x{height}")
     focal = 525.0 * width / 640.0
     return Camera(width, height, focal, focal, (width - 1) / 2.0, (height - 1) / 2.0)
+
+
+# Peak memory of a render, measured with ru_maxrss on 2-frame renders (640x480: 237 MB,
+# 1280x960: 364 MB, 2560x1920: 854 MB): about 200 MB plus 140 bytes per pixel, rounded up.
+RENDER_BASE_BYTES = 200 * 2**20
+RENDER_BYTES_PER_PIXEL = 140
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux MemAvailable), or None unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def check_memory(width: int, height: int) -> None:
+    """Refuse an image size whose render would not fit in the memory available."""
+    need = RENDER_BASE_BYTES + RENDER_BYTES_PER_PIXEL * width * height
+    have = available_memory()
+    if have is not None and need > have:
+        raise ConfigError(
+            f"synth {width}x{height}: rendering needs about {need / 2**30:.1f} GiB of memory, "
+            f"{have / 2**30:.1f} GiB is available; choose a smaller --width/--height"
+        )
 
 
 def trajectory_for(preset: str, frames: int | None = None) -> Trajectory:
@@ -87,15 +119,20 @@ def render(
         OutputError: ``out`` is a file or a non-empty folder that is not a synth output.
     """
     out = Path(out)
+    seed = check_seed(seed)
     spec = get_preset(preset)
     camera = camera_for(width, height)
+    check_memory(width, height)
     path = trajectory_for(preset, frames)
     _check_destination(out)
     started = time.perf_counter()
     photos = textures.load_photos()
     scene = spec.scene(seed, path, photos, min(1.0, width / 640.0))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = make_temp_dir(out.parent, prefix=f".{out.name}.tmp-")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = make_temp_dir(out.parent, prefix=f".{out.name}.tmp-")
+    except OSError as exc:
+        raise OutputError(f"cannot write synth output {out}: {exc.strerror or exc}") from None
     try:
         _write_frames(tmp, Renderer(scene, camera), path, seed, progress, preset)
         _write_metadata(tmp, camera, path, spec.fps, preset, seed, bool(photos))
