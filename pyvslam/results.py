@@ -28,8 +28,16 @@ from typing import Any
 from .errors import OutputError
 
 LOCK_NAME = ".lock"
-OUTPUT_NAMES = ("trajectory.tum", "trajectory.kitti", "keyframes.tum", "map.ply", "run.json",
-                "ate.json", "trajectory.png", "ate_over_time.png")
+OUTPUT_NAMES = (
+    "trajectory.tum",
+    "trajectory.kitti",
+    "keyframes.tum",
+    "map.ply",
+    "run.json",
+    "ate.json",
+    "trajectory.png",
+    "ate_over_time.png",
+)
 # io.atomic_write writes ".<name>.<8 random characters>.tmp" first, then renames it
 TEMP_EXTRA = len("." + ".12345678.tmp")
 MIN_FREE_BYTES = 20 * 1024 * 1024  # a run writes a few MB at most; refuse when less is free

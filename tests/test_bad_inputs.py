@@ -360,6 +360,20 @@ def test_seeds_outside_the_rng_range_are_refused(tmp_path, capsys, seed):
         pyvslam.run(write=False, seed=seed)
 
 
+def test_evaluate_takes_trajectory_files_and_says_what_it_takes():
+    from pyvslam.errors import EvaluationError
+    from pyvslam.evaluation import evaluate
+
+    gt_file = DEMO / "groundtruth.txt"
+    result = evaluate(gt_file, str(gt_file), align="se3")
+    assert result.n_matched == 100 and result.rmse < 1e-9
+    with pytest.raises(
+        EvaluationError,
+        match="est must be a pyvslam.types.Trajectory or a trajectory file path, got list",
+    ):
+        evaluate([1, 2, 3], gt_file)
+
+
 # ----------------------------------------------------------------------------- messages
 
 
@@ -389,6 +403,20 @@ def test_a_kitti_sequence_folder_given_as_a_path(tmp_path):
     folder.rename(loose)
     with pytest.raises(DatasetError, match="looks like a KITTI sequence"):
         open_sequence(str(loose))
+
+
+def test_ground_truth_of_another_time_says_so(tmp_path):
+    images = make_clip(tmp_path / "clip", ["0.png", "1.png", "2.png"])
+    (tmp_path / "clip" / "groundtruth.txt").write_text(
+        "".join(f"{1000 + i} 0 0 {i} 0 0 0 1\n" for i in range(3))
+    )
+    with pytest.raises(
+        DatasetError,
+        match=r"groundtruth.txt: no pose lies within 0.02 s of an "
+        r"image; its poses span 1000.000..1002.000 s, the "
+        r"images 0.000..0.067 s",
+    ):
+        FolderSequence(images)
 
 
 def test_ffmpeg_says_nothing_of_its_own(tmp_path):

@@ -32,6 +32,9 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 _ERROR_TOL = 1e-5  # LM stops when the error drops by less than this, relatively or absolutely
+# The outlier test after optimization: 95 % of a 2-dof chi-square (a reprojection error, in
+# units of its pixel sigma, squared), as ORB-SLAM's local BA.
+CHI2_2DOF = 5.991
 
 
 @dataclass(frozen=True)
@@ -285,7 +288,7 @@ def bundle_adjust(
     *,
     huber_px: float = 2.0,
     max_iterations: int = 10,
-    chi2_threshold: float = 5.991,
+    chi2_threshold: float = CHI2_2DOF,
     gate_px: float = 8.0,
 ) -> BAResult:
     """Optimize a keyframe window's non-fixed poses and its points.

@@ -92,8 +92,11 @@ def download(
     if expected:
         verify_sha256(part, expected)
     else:
-        log.warning("%s: no sha256 is known for this archive (pass --sha256 to check one); "
-                    "only its size was checked", url)
+        log.warning(
+            "%s: no sha256 is known for this archive (pass --sha256 to check one); "
+            "only its size was checked",
+            url,
+        )
     extract_into_place(part, target)
     part.unlink()
     log.info("%s is ready in %s", canon, target)

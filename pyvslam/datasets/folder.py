@@ -63,7 +63,7 @@ class FolderSequence(Sequence):
         self.ground_truth = None
         if gt_path is not None:
             self.ground_truth = associate(
-                read_tum_trajectory(gt_path), self.timestamps, max_time_diff
+                read_tum_trajectory(gt_path), self.timestamps, max_time_diff, gt_path
             )
 
     def _timestamps(self) -> np.ndarray:

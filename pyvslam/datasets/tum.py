@@ -70,7 +70,7 @@ class TumSequence(Sequence):
         self.ground_truth = None
         if gt_path.is_file():
             self.ground_truth = associate(
-                read_tum_trajectory(gt_path), self.timestamps, max_time_diff
+                read_tum_trajectory(gt_path), self.timestamps, max_time_diff, gt_path
             )
             log.debug(
                 "%s: %d of %d images have a gt pose", self.name, len(self.ground_truth), len(self)
@@ -135,16 +135,23 @@ def read_tum_trajectory(path: str | Path) -> Trajectory:
     return Trajectory(timestamps=data[:, 0].copy(), T_world_cam=poses)
 
 
-def associate(ground_truth: Trajectory, timestamps: np.ndarray, max_time_diff: float) -> Trajectory:
+def associate(
+    ground_truth: Trajectory, timestamps: np.ndarray, max_time_diff: float, source: object = None
+) -> Trajectory:
     """The gt pose nearest in time to each image timestamp, where one lies within the bound.
 
     Args:
         ground_truth: gt trajectory, timestamps non-decreasing.
         timestamps: (N,) image timestamps, seconds.
         max_time_diff: seconds; images further than this from every gt pose are left out.
+        source: the ground-truth file, for the message when none of its poses fits an image.
 
     Returns:
         Trajectory of M <= N poses carrying the *image* timestamps, so evaluation matches by time.
+
+    Raises:
+        DatasetError: the ground truth has poses but none within ``max_time_diff`` of an image
+            (another recording, or another clock).
     """
     gt_t = ground_truth.timestamps
     stamps = np.asarray(timestamps, dtype=np.float64)
@@ -152,6 +159,12 @@ def associate(ground_truth: Trajectory, timestamps: np.ndarray, max_time_diff: f
     left = np.clip(right - 1, 0, len(gt_t) - 1)
     nearest = np.where(np.abs(gt_t[left] - stamps) <= np.abs(gt_t[right] - stamps), left, right)
     ok = np.abs(gt_t[nearest] - stamps) <= max_time_diff
+    if len(gt_t) and len(stamps) and not ok.any():
+        raise DatasetError(
+            f"{source or 'ground truth'}: no pose lies within {max_time_diff} s of an image; "
+            f"its poses span {gt_t[0]:.3f}..{gt_t[-1]:.3f} s, the images {stamps.min():.3f}.."
+            f"{stamps.max():.3f} s (expected ground truth of the same recording, same clock)"
+        )
     return Trajectory(
         timestamps=stamps[ok].copy(), T_world_cam=ground_truth.T_world_cam[nearest[ok]]
     )

@@ -110,8 +110,8 @@ class AteResult:
 
 
 def evaluate(
-    est: Trajectory,
-    gt: Trajectory,
+    est: Trajectory | str | os.PathLike,
+    gt: Trajectory | str | os.PathLike,
     align: str = "sim3",
     max_diff: float = 0.01,
     est_name: str = "estimate",
@@ -120,8 +120,9 @@ def evaluate(
     """ATE and RPE of ``est`` against ``gt``, as ``evo_ape``/``evo_rpe`` compute them.
 
     Args:
-        est: the estimated trajectory (any scale for sim3).
-        gt: the ground truth.
+        est: the estimated trajectory (any scale for sim3): a :class:`~pyvslam.types.Trajectory`
+            or a TUM trajectory file (KITTI files need their times: :func:`evaluate_files`).
+        gt: the ground truth, likewise.
         align: "sim3" (Umeyama with scale), "se3" (without) or "none".
         max_diff: largest timestamp difference (s) for two poses to be associated.
         est_name, gt_name: how error messages name the two trajectories (file paths).
@@ -134,6 +135,8 @@ def evaluate(
 
     if align not in ALIGNMENTS:
         raise ConfigError(f"align must be one of {', '.join(ALIGNMENTS)}; got {align!r}")
+    est, est_name = _as_trajectory(est, est_name, "est")
+    gt, gt_name = _as_trajectory(gt, gt_name, "gt")
     if not max_diff >= 0.0:
         raise ConfigError(f"max diff must be a time in seconds >= 0; got {max_diff}")
     evo_gt, evo_est = _associate(est, gt, max_diff, est_name, gt_name, sync)
@@ -229,6 +232,18 @@ def _metrics(evo_est: Any, evo_gt: Any, align: str, max_diff: float, scale: floa
         gt_positions=np.asarray(evo_gt.positions_xyz, dtype=np.float64).copy(),
         align=align,
         max_diff=float(max_diff),
+    )
+
+
+def _as_trajectory(value: Any, name: str, what: str) -> tuple[Trajectory, str]:
+    """A Trajectory as it is, a path read as a trajectory file (named by its path)."""
+    if isinstance(value, Trajectory):
+        return value, name
+    if isinstance(value, (str, os.PathLike)):
+        return read_trajectory(value), str(Path(value))
+    raise EvaluationError(
+        f"{what} must be a pyvslam.types.Trajectory or a trajectory file path, "
+        f"got {type(value).__name__}"
     )
 
 

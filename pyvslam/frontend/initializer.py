@@ -27,6 +27,21 @@ log = logging.getLogger(__name__)
 
 CHI2_1DOF = 3.841  # 95% for a point-to-line distance
 CHI2_2DOF = 5.991  # 95% for a point-to-point distance
+ORB_RANSAC_ITERATIONS = 200  # RANSAC draws of the homography and the eight-point F (ORB-SLAM's)
+F_CONFIDENCE = 0.99  # OpenCV's early stop for the eight-point F
+# S_H / (S_H + S_F) above this: the homography explains the pair (a planar or low-parallax scene)
+H_WINS_RATIO = 0.45
+# A second candidate pose with this share of the best one's good points: the pair is ambiguous
+AMBIGUOUS_POSE_RATIO = 0.75
+PARALLAX_RANK = 50  # the parallax of a point set is that of its 50th-largest (see _parallax_deg)
+COS_NO_PARALLAX = 0.99998  # cos(0.36 deg): a point with less parallax fits every candidate pose
+# A triangulated point must reproject within twice the RANSAC threshold (ORB-SLAM's 4 sigma^2
+# test, with the threshold as sigma), scaled by the 2-dof gate.
+TRIANGULATION_SIGMAS = 2.0
+# The five-point essential matrix (OpenCV's USAC_ACCURATE, local optimization): its confidence
+# and draw limit; the sample order, not the draw count, is what differs between tries.
+USAC_CONFIDENCE = 0.999
+USAC_ITERATIONS = 1000
 
 
 @dataclass(frozen=True)
@@ -77,13 +92,17 @@ def initialize_two_view(
     # Both models are scored on all matches below, so only the sample order depends on the seed.
     order = ransac_order(len(uv1), seed)
     a, b = uv1[order], uv2[order]
-    H, _ = cv2.findHomography(a, b, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=200)
+    H, _ = cv2.findHomography(
+        a, b, cv2.RANSAC, np.sqrt(CHI2_2DOF) * th, maxIters=ORB_RANSAC_ITERATIONS
+    )
     if config.general_model == "essential":
         tries = range(1, config.essential_tries)
         orders = [order] + [_try_order(len(uv1), seed, k) for k in tries]
         F, s_f, in_f = _best_essential(uv1, uv2, K, th, orders)
     else:
-        F, _ = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, 0.99, 200)
+        F, _ = cv2.findFundamentalMat(
+            a, b, cv2.FM_RANSAC, np.sqrt(CHI2_1DOF) * th, F_CONFIDENCE, ORB_RANSAC_ITERATIONS
+        )
         if F is not None and F.shape != (3, 3):
             F = F[:3]
         s_f, in_f = score_fundamental(F, uv1, uv2, th) if F is not None else (0.0, None)
@@ -91,7 +110,7 @@ def initialize_two_view(
     if s_h + s_f <= 0:
         return TwoViewRejection("neither model fits")
     ratio = s_h / (s_h + s_f)
-    if ratio > 0.45:
+    if ratio > H_WINS_RATIO:
         candidates = _poses_from_homography(H, K)
         inliers = in_h
     else:
@@ -108,7 +127,9 @@ def initialize_two_view(
                 f" < {config.min_rotation_free_parallax_deg}",
                 free,
             )
-    return _best_pose(candidates, uv1, uv2, K, inliers, config, "H" if ratio > 0.45 else "F", ratio)
+    return _best_pose(
+        candidates, uv1, uv2, K, inliers, config, "H" if ratio > H_WINS_RATIO else "F", ratio
+    )
 
 
 def _best_essential(
@@ -128,7 +149,13 @@ def _best_essential(
     best: tuple[np.ndarray | None, float, np.ndarray | None] = (None, 0.0, None)
     for order in orders:
         E, _ = cv2.findEssentialMat(
-            uv1[order], uv2[order], K, cv2.USAC_ACCURATE, 0.999, np.sqrt(CHI2_1DOF) * th, 1000
+            uv1[order],
+            uv2[order],
+            K,
+            cv2.USAC_ACCURATE,
+            USAC_CONFIDENCE,
+            np.sqrt(CHI2_1DOF) * th,
+            USAC_ITERATIONS,
         )
         if E is None or E.shape[0] < 3:
             continue
@@ -263,7 +290,7 @@ def check_points(
 
 def _best_pose(candidates, uv1, uv2, K, inliers, config: InitConfig, model: str, ratio: float):
     P1 = K @ np.eye(3, 4)
-    max_err2 = 4.0 * config.ransac_threshold_px**2 * CHI2_2DOF
+    max_err2 = TRIANGULATION_SIGMAS**2 * config.ransac_threshold_px**2 * CHI2_2DOF
     results = []
     for R, t in candidates:
         t = t / max(np.linalg.norm(t), 1e-12)
@@ -273,7 +300,7 @@ def _best_pose(candidates, uv1, uv2, K, inliers, config: InitConfig, model: str,
         good, cos_par = check_points(X, T2, uv1, uv2, K, max_err2)
         good &= inliers
         # A point only counts if it has parallax: far points fit every candidate pose.
-        n_good = int((good & (cos_par < 0.99998)).sum())
+        n_good = int((good & (cos_par < COS_NO_PARALLAX)).sum())
         results.append((n_good, T2, X, good, cos_par))
     results.sort(key=lambda r: -r[0])
     n_best, T2, X, good, cos_par = results[0]
@@ -281,13 +308,13 @@ def _best_pose(candidates, uv1, uv2, K, inliers, config: InitConfig, model: str,
     parallax = _parallax_deg(cos_par[good])
     if n_best < config.min_triangulated:
         return TwoViewRejection(f"{n_best} triangulated < {config.min_triangulated}", parallax)
-    if n_second > 0.75 * n_best:
+    if n_second > AMBIGUOUS_POSE_RATIO * n_best:
         return TwoViewRejection(f"ambiguous {model} pose ({n_best} vs {n_second} points)", parallax)
     if parallax < config.min_parallax_deg:
         return TwoViewRejection(
             f"parallax {parallax:.2f} deg < {config.min_parallax_deg}", parallax
         )
-    keep = good & (cos_par < 0.99998)
+    keep = good & (cos_par < COS_NO_PARALLAX)
     idx = np.flatnonzero(keep)
     log.debug("init %s: %d points, parallax %.2f deg, ratio %.2f", model, len(idx), parallax, ratio)
     return TwoViewResult(model, T2, X[idx], idx, parallax, ratio)
@@ -298,5 +325,5 @@ def _parallax_deg(cos_par: np.ndarray) -> float:
     points, the far ones, with almost none, so a median would wait for ever on a road)."""
     if len(cos_par) == 0:
         return 0.0
-    k = min(50, len(cos_par) - 1)
+    k = min(PARALLAX_RANK, len(cos_par) - 1)
     return float(np.degrees(np.arccos(np.clip(np.sort(cos_par)[k], -1.0, 1.0))))

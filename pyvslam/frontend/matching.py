@@ -11,6 +11,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 POPCOUNT = np.array([(i).bit_count() for i in range(256)], dtype=np.uint8)
+# Keypoints compared per projected map point: the nearest ten within the search radius hold
+# the right one when there is one; more only add ambiguous candidates and time.
+MAX_CANDIDATES = 10
+NO_MATCH = 10_000  # a "best distance" larger than any Hamming distance (256 bits at most)
 
 from ._kernels import best_two_of_neighbours
 
@@ -89,7 +93,7 @@ def search_by_projection(
     max_hamming: int,
     ratio: float,
     tree: cKDTree | None = None,
-    max_candidates: int = 10,
+    max_candidates: int = MAX_CANDIDATES,
 ) -> np.ndarray:
     """Match projected map points to keypoints within a radius.
 
@@ -163,7 +167,7 @@ def _best_two(
     order = np.lexsort((ki, dist, pi))
     ps, ds, ks = pi[order], dist[order], ki[order]
     first = np.r_[True, ps[1:] != ps[:-1]]
-    best = np.full(n_points, 10_000, np.int64)
+    best = np.full(n_points, NO_MATCH, np.int64)
     best_k = np.full(n_points, -1, np.int64)
     best[ps[first]] = ds[first]
     best_k[ps[first]] = ks[first]

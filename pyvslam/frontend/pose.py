@@ -14,7 +14,12 @@ import numpy as np
 
 from ._kernels import pose_normal_equations
 
-CHI2_2DOF = 5.991
+CHI2_2DOF = 5.991  # 95 % of a 2-dof chi-square: a reprojection error in pixels / sigma, squared
+GN_DAMPING = 1e-9  # added to H's diagonal so a point set without depth spread still solves
+GN_CONVERGED = 1e-7  # a step this small (radians and map units) changes no pixel: stop
+MIN_POSE_POINTS = 6  # fewer leave a 6-dof pose without redundancy: no outlier can be seen
+PNP_ITERATIONS = 200  # AP3P samples 3 points: 200 draws find an all-inlier one at 50 % outliers
+PNP_CONFIDENCE = 0.999  # OpenCV stops early once this sure of the best sample
 
 
 def project(
@@ -68,14 +73,14 @@ def _gauss_newton(
             fx, fy, cx, cy, delta,
         )  # fmt: skip
         try:
-            xi = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
+            xi = -np.linalg.solve(H + GN_DAMPING * np.eye(6), g)
         except np.linalg.LinAlgError:
             break
         dT = np.eye(4)
         dT[:3, :3] = _so3_exp(xi[:3])
         dT[:3, 3] = xi[3:]
         T = dT @ T
-        if np.linalg.norm(xi) < 1e-7:
+        if np.linalg.norm(xi) < GN_CONVERGED:
             break
     return T
 
@@ -102,7 +107,7 @@ def refine_pose(
     inv_s2 = 1.0 / sigma**2
     T = T_cam_world
     for k in range(rounds):
-        if inlier.sum() < 6:
+        if inlier.sum() < MIN_POSE_POINTS:
             break
         T = _gauss_newton(
             T, X[inlier], uv[inlier], inv_s2[inlier], K, huber=k < rounds - 1, iterations=iterations
@@ -120,11 +125,11 @@ def pnp_ransac(
     K: np.ndarray,
     threshold_px: float,
     seed: int,
-    iterations: int = 200,
+    iterations: int = PNP_ITERATIONS,
 ) -> tuple[np.ndarray | None, np.ndarray]:
     """Pose from scratch with RANSAC (AP3P). Returns (T_cam_world or None, inlier (M,) bool)."""
     inlier = np.zeros(len(X), bool)
-    if len(X) < 6:
+    if len(X) < MIN_POSE_POINTS:
         return None, inlier
     order = ransac_order(len(X), seed)
     ok, rvec, tvec, idx = cv2.solvePnPRansac(
@@ -134,7 +139,7 @@ def pnp_ransac(
         None,
         iterationsCount=iterations,
         reprojectionError=threshold_px,
-        confidence=0.999,
+        confidence=PNP_CONFIDENCE,
         flags=cv2.SOLVEPNP_AP3P,
     )
     if not ok or idx is None:

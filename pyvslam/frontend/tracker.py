@@ -20,6 +20,16 @@ from .pose import pnp_ransac, project, refine_pose
 
 log = logging.getLogger(__name__)
 
+# When the motion model's prediction finds too few matches (a sudden turn or bump), search once
+# more in a radius this many times wider before falling back to PnP from scratch.
+WIDEN_SEARCH = 2.5
+# Candidate matches, in multiples of min_inliers, that end the search: refinement can reject
+# up to half of them as outliers and still keep min_inliers.
+ENOUGH_MATCHES = 2
+# Lowe's ratio of the PnP fallback's brute-force matches: stricter than tracking.ratio, since
+# no predicted position narrows the candidates there.
+PNP_MATCH_RATIO = 0.75
+
 
 @dataclass(frozen=True)
 class TrackResult:
@@ -113,9 +123,9 @@ class Tracker:
         cfg = self.config
         pairs = np.zeros((0, 2), np.int64)
         if T_pred is not None:
-            for radius in (cfg.search_radius_px, 2.5 * cfg.search_radius_px):
+            for radius in (cfg.search_radius_px, WIDEN_SEARCH * cfg.search_radius_px):
                 pairs = self._search(T_pred, xyz, pdesc, uv, desc, tree, radius)
-                if len(pairs) >= 2 * cfg.min_inliers:
+                if len(pairs) >= ENOUGH_MATCHES * cfg.min_inliers:
                     break
         if len(pairs) >= cfg.min_inliers:
             return T_pred, pairs, False
@@ -149,7 +159,9 @@ class Tracker:
         return pairs
 
     def _pnp(self, xyz, pdesc, uv, desc) -> tuple[np.ndarray | None, np.ndarray]:
-        pairs = match_brute_force(pdesc, desc, ratio=0.75, max_hamming=self.config.max_hamming)
+        pairs = match_brute_force(
+            pdesc, desc, ratio=PNP_MATCH_RATIO, max_hamming=self.config.max_hamming
+        )
         if len(pairs) < self.config.min_inliers:
             return None, pairs
         T, inl = pnp_ransac(

@@ -7,6 +7,11 @@ import numpy as np
 from ..config import MappingConfig
 from .map import Keyframe, Map
 
+# ORB-SLAM's MapPointCulling: a new point is on probation for its first 3 keyframes, and must
+# be seen by a third keyframe (beyond the two that triangulated it) within 2 keyframes.
+PROBATION_KEYFRAMES = 3
+CONFIRM_WITHIN = 2
+
 
 def reference_tracked(the_map: Map, kf: Keyframe, min_obs: int = 2) -> int:
     """How many living points of ``kf`` are seen by at least ``min_obs`` keyframes."""
@@ -40,16 +45,18 @@ def need_keyframe(
 def cull_recent_points(the_map: Map, kf_id: int, config: MappingConfig) -> int:
     """Remove young points that tracking rarely finds, or that no third keyframe confirmed.
 
-    A point made within the last 3 keyframes dies when it was found in fewer than
+    A point made within the last PROBATION_KEYFRAMES keyframes dies when it was found in fewer than
     ``cull_found_ratio`` of the frames that should have seen it, or, two keyframes after its
-    creation, when it is still seen by only two. Returns how many were removed.
+    creation, when it is still seen by only the two that made it. Returns how many were removed.
     """
     ids = the_map.point_ids()
     age = kf_id - the_map.first_kf[ids]
-    young = ids[age <= 3]
+    young = ids[age <= PROBATION_KEYFRAMES]
     age = kf_id - the_map.first_kf[young]
     ratio = the_map.found[young] / np.maximum(the_map.visible[young], 1)
-    bad = (ratio < config.cull_found_ratio) | ((age >= 2) & (the_map.n_obs[young] <= 2))
+    bad = (ratio < config.cull_found_ratio) | (
+        (age >= CONFIRM_WITHIN) & (the_map.n_obs[young] <= 2)
+    )
     the_map.remove_points(young[bad])
     return int(bad.sum())
 
