@@ -2,7 +2,7 @@
 
 Layout (everything but the images is optional)::
 
-    clip/images/000000.jpg ...   sorted by name (png, jpg, jpeg, bmp, tif)
+    clip/images/000000.jpg ...   in the order of the numbers in the names (png, jpg, bmp, tif)
     clip/times.txt               one timestamp (s) per image; may also sit inside images/
     clip/camera.yaml             ORB-SLAM3 settings format; may also sit inside images/
     clip/groundtruth.txt         TUM format, associated to the image timestamps
@@ -30,7 +30,7 @@ DEFAULT_FPS = 30.0
 
 
 class FolderSequence(Sequence):
-    """Images of one folder, sorted by name, with a camera file.
+    """Images of one folder, in the order of the numbers in their names, with a camera file.
 
     Args:
         images: the image folder.

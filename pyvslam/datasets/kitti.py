@@ -37,7 +37,7 @@ class KittiSequence(Sequence):
         camera: intrinsics to use instead of calib.txt P0.
 
     Attributes:
-        image_paths: N paths of the left images (``image_0``), sorted by name.
+        image_paths: N paths of the left images (``image_0``), in frame order.
         right_image_dir: ``image_1`` when present (not used by the monocular VO), else None.
         ground_truth: poses at the times.txt timestamps, or None without ``poses/NN.txt``.
     """
