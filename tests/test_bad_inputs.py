@@ -33,23 +33,10 @@ from pyvslam.errors import (
 )
 from pyvslam.odometry import VisualOdometry
 from pyvslam.types import Frame
+from tests.test_datasets_folder import CAMERA  # a 64x48 pinhole camera file
 
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "data" / "demo" / "kitti07"
-
-CAMERA = """%YAML:1.0
-Camera.type: "PinHole"
-Camera.fx: 60.0
-Camera.fy: 60.0
-Camera.cx: 32.0
-Camera.cy: 24.0
-Camera.k1: 0.0
-Camera.k2: 0.0
-Camera.p1: 0.0
-Camera.p2: 0.0
-Camera.width: 64
-Camera.height: 48
-"""
 
 
 def write_camera(path: Path, **changes: str) -> Path:
@@ -313,8 +300,7 @@ def test_duplicated_key_in_a_camera_file(tmp_path):
     path.write_text(CAMERA + "Camera.fx: 61.0\n")
     with pytest.raises(
         CameraError,
-        match=r"camera.yaml:13: Camera.fx is given twice .first on "
-        r"line 3",
+        match=r"camera.yaml:13: Camera.fx is given twice .first on line 2",
     ):
         read_camera_settings(path)
 
@@ -435,10 +421,11 @@ def test_ffmpeg_says_nothing_of_its_own(tmp_path):
         check=False,
     )
     assert proc.returncode == 1
-    assert proc.stderr.splitlines() == [
+    expected = (
         f"error: video file {video} cannot be opened (not a video, or a codec the bundled "
         "FFmpeg lacks)"
-    ]
+    )
+    assert proc.stderr.splitlines() == [expected]
 
 
 # ----------------------------------------------------------------------------- results folder
@@ -519,44 +506,19 @@ class OddStatsFilter:
         return {"kept": 3, "when": object()}
 
 
-def test_a_filter_whose_keep_raises_is_one_line(tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("RaisingFilter", "filter 'raising': keep() raised RuntimeError: my filter broke"),
+        ("OddStatsFilter", "stats() returned 'when': object, which run.json cannot hold"),
+    ],
+)
+def test_a_filters_own_failure_is_one_line_and_run_json_is_written(tmp_path, capsys, name, message):
     out = tmp_path / "out"
-    rc, err = run_cli(
-        [
-            "run",
-            "--filter",
-            "tests.test_bad_inputs:RaisingFilter",
-            "--max-frames",
-            "2",
-            "--out",
-            str(out),
-            "--no-progress",
-        ],
-        capsys,
-    )
-    line = one_error_line(err)
-    assert rc == 1 and "filter 'raising': keep() raised RuntimeError: my filter broke" in line
-    assert (out / "run.json").is_file()  # the partial results are still written
-
-
-def test_stats_that_run_json_cannot_hold_are_refused_and_run_json_is_written(tmp_path, capsys):
-    out = tmp_path / "out"
-    rc, err = run_cli(
-        [
-            "run",
-            "--filter",
-            "tests.test_bad_inputs:OddStatsFilter",
-            "--max-frames",
-            "2",
-            "--out",
-            str(out),
-            "--no-progress",
-        ],
-        capsys,
-    )
-    line = one_error_line(err)
-    assert rc == 1 and "stats() returned 'when': object, which run.json cannot hold" in line
-    assert '"partial": true' in (out / "run.json").read_text()
+    argv = ["run", "--filter", f"tests.test_bad_inputs:{name}", "--max-frames", "2"]
+    rc, err = run_cli([*argv, "--out", str(out), "--no-progress"], capsys)
+    assert rc == 1 and message in one_error_line(err)
+    assert '"partial": true' in (out / "run.json").read_text()  # the frames so far are kept
 
 
 def test_a_filter_module_with_a_syntax_error(tmp_path, capsys, monkeypatch):
