@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from .errors import CameraError
+from .geometry import project
 
 # Plausibility limits: values past them are typos (a focal length in mm, a principal point in
 # the wrong unit) or lenses this model cannot describe, and would run silently to nothing.
@@ -59,7 +60,8 @@ class Camera:
             if fov > MAX_FOV_DEG:
                 raise CameraError(
                     f"camera focal length {key}={f} gives a {fov:.1f} degree field of view over "
-                    f"{size} px; a pinhole camera sees less than {MAX_FOV_DEG:g} (is {key} in pixels?)"
+                    f"{size} px; a pinhole camera sees less than {MAX_FOV_DEG:g} "
+                    f"(is {key} in pixels?)"
                 )
         names = ("k1", "k2", "p1", "p2", "k3")
         for name, value, limit in zip(names, self.dist, DIST_LIMITS, strict=True):
@@ -93,12 +95,7 @@ class Camera:
 
     def project(self, points_cam: np.ndarray) -> np.ndarray:
         """Camera-frame points (N, 3) -> ideal (undistorted) pixels (N, 2) float64."""
-        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-        z = p[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = self.fx * p[:, 0] / z + self.cx
-            v = self.fy * p[:, 1] / z + self.cy
-        return np.stack([u, v], axis=1)
+        return project(self.K, np.asarray(points_cam, dtype=np.float64).reshape(-1, 3))[0]
 
     def scaled(self, factor: float) -> Camera:
         """The same camera for images resized by ``factor``."""

@@ -31,7 +31,8 @@ class Range:
         return bool(above and below)
 
     def __str__(self) -> str:
-        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+        left, right = "(" if self.lo_open else "[", ")" if self.hi_open else "]"
+        return f"{left}{self.lo:g}, {self.hi:g}{right}"
 
 
 def num(default: float, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False):
@@ -309,7 +310,8 @@ SEED_MAX = 2**31 - 1  # OpenCV's RNG seed is a C int; numpy's generators take an
 
 def check_seed(seed: Any) -> int:
     """``seed`` as an int in 0..SEED_MAX, else a ConfigError saying so."""
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= SEED_MAX:
+    integer = isinstance(seed, numbers.Integral) and not isinstance(seed, bool)
+    if not integer or not 0 <= seed <= SEED_MAX:
         raise ConfigError(f"seed must be an integer in [0, {SEED_MAX}], got {seed!r}")
     return int(seed)
 

@@ -56,6 +56,10 @@ class UsageError(PyVslamError):
     """A public function was called out of order (``process`` after ``finish``)."""
 
 
+class MapError(PyVslamError):
+    """The map was written against its rules (a program error, never bad input)."""
+
+
 class OutputError(PyVslamError):
     """A results folder cannot be written, or is in use by another run."""
 

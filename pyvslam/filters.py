@@ -111,7 +111,8 @@ def call_filter(flt: KeypointFilter, method: str, *args: Any) -> Any:
         if interrupt_in_chain(exc) is not None:  # Ctrl-C inside compiled code: not the filter's
             raise
         name = getattr(flt, "name", type(flt).__name__)
-        raise FilterError(f"filter {name!r}: {method}() raised {type(exc).__name__}: {exc}") from exc
+        why = f"{type(exc).__name__}: {exc}"
+        raise FilterError(f"filter {name!r}: {method}() raised {why}") from exc
 
 
 def validate_stats(flt: KeypointFilter, stats: Any) -> dict | None:
@@ -120,7 +121,8 @@ def validate_stats(flt: KeypointFilter, stats: Any) -> dict | None:
     if stats is None:
         return None
     if not isinstance(stats, dict):
-        raise FilterError(f"filter {name!r} stats() returned {type(stats).__name__}; expected a dict")
+        got = type(stats).__name__
+        raise FilterError(f"filter {name!r} stats() returned {got}; expected a dict")
     from .io import to_jsonable
 
     for key, value in stats.items():

@@ -300,7 +300,7 @@ def test_duplicated_key_in_a_camera_file(tmp_path):
     path.write_text(CAMERA + "Camera.fx: 61.0\n")
     with pytest.raises(
         CameraError,
-        match=r"camera.yaml:13: Camera.fx is given twice .first on line 2",
+        match=r"camera.yaml:12: Camera.fx is given twice .first on line 2",
     ):
         read_camera_settings(path)
 

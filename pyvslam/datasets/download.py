@@ -2,7 +2,8 @@
 
 The download goes to ``<root>/TUM/<folder>.tgz.part`` and resumes from it (HTTP Range) when
 run again; the size is checked against Content-Length and the sha256 against a given digest
-(``--sha256``) or a recorded one (``registry.KNOWN_SHA256``, which holds none yet); the archive is extracted into a temporary folder beside the target and renamed into
+(``--sha256``) or a recorded one (``registry.KNOWN_SHA256``, which holds none yet); the archive
+is extracted into a temporary folder beside the target and renamed into
 place, so a half-done download never looks like a complete sequence.
 KITTI's archives are large and behind a registration page: :func:`download` explains how to get
 them instead.

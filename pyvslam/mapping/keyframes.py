@@ -45,8 +45,8 @@ def need_keyframe(
 def cull_recent_points(the_map: Map, kf_id: int, config: MappingConfig) -> int:
     """Remove young points that tracking rarely finds, or that no third keyframe confirmed.
 
-    A point made within the last PROBATION_KEYFRAMES keyframes dies when it was found in fewer than
-    ``cull_found_ratio`` of the frames that should have seen it, or, two keyframes after its
+    A point made within the last ``PROBATION_KEYFRAMES`` keyframes dies when found in fewer
+    than ``cull_found_ratio`` of the frames that should have seen it, or, two keyframes after its
     creation, when it is still seen by only the two that made it. Returns how many were removed.
     """
     ids = the_map.point_ids()
