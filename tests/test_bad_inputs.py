@@ -575,6 +575,12 @@ def test_semantic_filter_show_refuses_a_frame_out_of_range_and_a_picture_type(tm
 # ----------------------------------------------------------------------------- ablate
 
 
+def run_ablate(out: Path, args: list[str], capsys) -> tuple[int, str]:
+    """``ablate ARGS`` into ``out``: serial, 3 frames per run, no progress bar."""
+    common = ["--max-frames", "3", "--out", str(out), "--executor", "serial", "--no-progress"]
+    return run_cli(["ablate", *args, *common], capsys)
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -585,50 +591,18 @@ def test_semantic_filter_show_refuses_a_frame_out_of_range_and_a_picture_type(tm
     ],
 )
 def test_ablate_checks_every_input_before_the_first_run(tmp_path, capsys, extra, message):
-    out = tmp_path / "abl"
-    rc, err = run_cli(
-        [
-            "ablate",
-            *extra,
-            "--runs",
-            "2",
-            "--max-frames",
-            "3",
-            "--out",
-            str(out),
-            "--executor",
-            "serial",
-            "--no-progress",
-        ],
-        capsys,
-    )
+    rc, err = run_ablate(tmp_path / "abl", [*extra, "--runs", "2"], capsys)
     assert rc == 1 and message in one_error_line(err)
-    assert not (out / "runs").exists()
+    assert not (tmp_path / "abl" / "runs").exists()
 
 
 def test_ablate_exits_non_zero_when_a_run_failed(tmp_path, capsys):
-    out = tmp_path / "abl"
-    rc, err = run_cli(
-        [
-            "ablate",
-            "--seq",
-            "demo",
-            "--filters",
-            "none,tests.test_bad_inputs:RaisingFilter",
-            "--runs",
-            "1",
-            "--max-frames",
-            "3",
-            "--out",
-            str(out),
-            "--executor",
-            "serial",
-            "--no-progress",
-        ],
-        capsys,
+    filters = "none,tests.test_bad_inputs:RaisingFilter"
+    rc, err = run_ablate(
+        tmp_path / "abl", ["--seq", "demo", "--filters", filters, "--runs", "1"], capsys
     )
     assert rc == 1 and "1 of 2 runs failed" in one_error_line(err)
-    assert (out / "report.md").is_file()
+    assert (tmp_path / "abl" / "report.md").is_file()
 
 
 # ----------------------------------------------------------------------------- downloads, synth

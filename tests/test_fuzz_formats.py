@@ -11,12 +11,12 @@ import dataclasses
 import typing
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pyvslam import io
-from pyvslam.config import VOConfig, override, parse_key_values
+from pyvslam.config import ORDERED, VOConfig, override, parse_key_values
 from pyvslam.errors import ConfigError, PyVslamError
 from pyvslam.types import Trajectory
 from tests.test_fuzz_parsers import (
@@ -153,7 +153,19 @@ def _leaf_fields(cfg: object, prefix: str = "") -> list[tuple[str, type]]:
             out += _leaf_fields(value, prefix + f.name + ".")
         else:
             out.append((prefix + f.name, hints[f.name]))
+            RANGES[prefix + f.name] = f.metadata.get("range")
     return out
+
+
+RANGES: dict[str, object] = {}  # each numeric key's declared range (config.Range)
+
+
+def _text_in_range(key: str, kind: type) -> st.SearchStrategy[str]:
+    """Values the key accepts: numbers within its declared range, as text."""
+    rng = RANGES.get(key)
+    if kind is int:
+        return st.integers(int(rng.lo) + rng.lo_open, int(rng.hi) - rng.hi_open).map(str)
+    return st.floats(rng.lo, rng.hi, exclude_min=rng.lo_open, exclude_max=rng.hi_open).map(_num)
 
 
 def _is_choice(kind: object) -> bool:
@@ -181,8 +193,28 @@ def _expected(kind: type, text: str) -> object:
 @st.composite
 def overrides(draw: st.DrawFn) -> dict[str, str]:
     picked = draw(st.lists(st.sampled_from(LEAVES), max_size=6, unique=True))
-    text_of = lambda kind: st.sampled_from(typing.get_args(kind)) if _is_choice(kind) else TEXT_OF[kind]
-    return {key: draw(text_of(kind)) for key, kind in picked}
+    def text_of(key: str, kind: type) -> st.SearchStrategy[str]:
+        if _is_choice(kind):
+            return st.sampled_from(typing.get_args(kind))
+        return _text_in_range(key, kind) if kind in (int, float) else TEXT_OF[kind]
+
+    return {key: draw(text_of(key, kind)) for key, kind in picked}
+
+
+def _in_order(cfg_changes: dict[str, str]) -> bool:
+    """Whether the keys that limit each other (config.ORDERED) keep their order."""
+    merged = {k: float(v) for k, v in cfg_changes.items() if k in RANGES and RANGES[k]}
+    for small, large, strict in ORDERED:
+        a = merged.get(small, _default(small))
+        b = merged.get(large, _default(large))
+        if a > b or (strict and a == b):
+            return False
+    return True
+
+
+def _default(key: str) -> float:
+    section, _, name = key.partition(".")
+    return getattr(getattr(VOConfig(), section), name)
 
 
 @settings(FUZZ, max_examples=ROUND_TRIPS)
@@ -191,6 +223,7 @@ def test_override_round_trip(changes):
     items = [f"{key}={value}" for key, value in changes.items()]
     parsed = parse_key_values(items, "--set")
     assert parsed == {k: v.strip() for k, v in changes.items()}
+    assume(_in_order(parsed))  # out of order is refused (test_bad_inputs)
     cfg = override(VOConfig(), parsed)
     kinds = dict(LEAVES)
     for key, text in parsed.items():

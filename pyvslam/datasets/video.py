@@ -95,6 +95,14 @@ class VideoSequence(Sequence):
         self._next_index = index + 1
         return image
 
+    def check_setup(self, tries: int = 10) -> None:
+        """As :meth:`Sequence.check_setup`, then the capture is closed so that the run decodes
+        from the start of the file rather than seeking back (exact only for intra-coded video)."""
+        try:
+            super().check_setup(tries)
+        finally:
+            self.close()
+
     def close(self) -> None:
         """Release the open capture (it is reopened if another frame is asked for)."""
         if self._capture is not None:
