@@ -203,7 +203,7 @@ def overrides(draw: st.DrawFn) -> dict[str, str]:
 
 def _in_order(cfg_changes: dict[str, str]) -> bool:
     """Whether the keys that limit each other (config.ORDERED) keep their order."""
-    merged = {k: float(v) for k, v in cfg_changes.items() if k in RANGES and RANGES[k]}
+    merged = {k: float(v) for k, v in cfg_changes.items() if RANGES.get(k)}
     for small, large, strict in ORDERED:
         a = merged.get(small, _default(small))
         b = merged.get(large, _default(large))
