@@ -22,11 +22,14 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
+from typing import Self
 
 import numpy as np
 
 from .camera import Camera
-from .config import VOConfig
+from .config import VOConfig, check_camera_fits, check_seed
+from .config import resolve as resolve_config
+from .errors import DatasetError, UsageError
 from .frontend.pipeline import Corners, FrontEnd, PreparedFrame, ms_since, prepared_frames
 from .frontend.tracker import Tracker, TrackResult
 from .geometry import invert, orthonormalize
@@ -77,7 +80,8 @@ class VisualOdometry:
 
     Args:
         camera: intrinsics of the sequence.
-        config: all settings (defaults when None).
+        config: all settings: a VOConfig, a dict of overrides, a preset name or a YAML path
+            (defaults when None), as :func:`pyvslam.run` takes them.
         keypoint_filter: called on every frame after detection, before matching.
         seed: picks the order of the RANSAC samples (initialization, PnP), so runs with different
             seeds differ the way RANSAC runs do, and the same seed repeats a run bit for bit.
@@ -87,17 +91,22 @@ class VisualOdometry:
     def __init__(
         self,
         camera: Camera,
-        config: VOConfig | None = None,
+        config: VOConfig | dict | str | None = None,
         keypoint_filter=None,
         seed: int = 0,
         record_keypoints: bool = False,
     ) -> None:
+        if not isinstance(camera, Camera):
+            raise TypeError(f"camera must be a pyvslam.camera.Camera, got {type(camera).__name__}")
         self.camera = camera
         self.record_keypoints = record_keypoints
         self._last_track: TrackResult | None = None  # record_keypoints: this frame's
         self._retired_points: list[np.ndarray] = []  # surviving points of maps given up
-        self.config = config or VOConfig()
-        self.seed = seed
+        self.config = resolve_config(config)  # the same kinds of config run() accepts
+        check_camera_fits(camera, self.config)
+        self.seed = check_seed(seed)
+        self._last_time: float | None = None  # of the last frame processed: time runs forward
+        self._finished = False
         self.K = camera.K
         self.front_end = FrontEnd(camera, self.config.features, keypoint_filter, record_keypoints)
         self._tracker = Tracker(
@@ -144,8 +153,10 @@ class VisualOdometry:
 
         ``frame`` is a :class:`~pyvslam.types.Frame`, or what :meth:`prepare` made of it.
         """
+        self._check_input(frame.frame if isinstance(frame, PreparedFrame) else frame)
         prep = frame if isinstance(frame, PreparedFrame) else self.prepare(frame)
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
+        self._last_time = frame.timestamp
         timings = dict.fromkeys(STAGES, 0.0)
         timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
         self._last_track = None
@@ -181,6 +192,10 @@ class VisualOdometry:
         kf = self._keyframes[-1] if out.is_keyframe and self._keyframes else None
         new_kf = kf if kf is not None and kf.frame_index == prep.frame.index else None
         return keypoint_detail(prep, self._last_track, new_kf)
+
+    def _check_input(self, frame: Frame) -> None:
+        """A clear error for what :meth:`process` cannot use (the public boundary)."""
+        check_frame(frame, self.camera, self._last_time, self._finished)
 
     # ---- initialization -----------------------------------------------------------------
     def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
@@ -265,7 +280,11 @@ class VisualOdometry:
 
     def finish(self) -> None:
         """Write the last deferred window into the map (``backend.deferred_s``): call after the
-        last frame, before reading the trajectory. Nothing to do otherwise."""
+        last frame, before reading the trajectory; no frame may follow. Nothing to do otherwise."""
+        self._finished = True
+        self._apply_last_window()
+
+    def _apply_last_window(self) -> None:
         if self.mapper.pending and self.map is not None:
             T_wc = self.mapper.write_pending(self.map, invert(self._T_cw_last))
             self._T_cw_last = invert(T_wc)
@@ -276,7 +295,7 @@ class VisualOdometry:
         self.finish()
         self.mapper.close()
 
-    def __enter__(self) -> VisualOdometry:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -294,7 +313,7 @@ class VisualOdometry:
             log.info(
                 "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
             )
-            self.finish()  # the old map's last window, before the map is let go
+            self._apply_last_window()  # the old map's last window, before the map is let go
             self._retired_points.append(self.map.surviving_points())
             self._starter.anchor = invert(self._T_cw_last)
             self._starter.reset()
@@ -352,3 +371,28 @@ def keypoint_detail(prep: PreparedFrame, track: TrackResult | None, new_kf) -> K
     else:
         xy, cls = np.zeros((0, 2), np.float32), np.zeros(0, np.int64)
     return KeypointDetail(prep.keypoints.points_xy, fate, xy, cls)
+
+
+def check_frame(frame: Frame, camera: Camera, last_time: float | None, finished: bool) -> None:
+    """A clear error for a frame :meth:`VisualOdometry.process` cannot use."""
+    if finished:
+        raise UsageError("process() after finish(): start a new VisualOdometry for more frames")
+    if not isinstance(frame, Frame):
+        raise TypeError(f"process() takes a Frame or a PreparedFrame, got {type(frame).__name__}")
+    image, expected = frame.image, (camera.height, camera.width)
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.shape != expected:
+        got = (
+            f"{image.dtype} {image.shape}"
+            if isinstance(image, np.ndarray)
+            else type(image).__name__
+        )
+        raise DatasetError(
+            f"frame {frame.index}: expected a uint8 gray image of shape "
+            f"{expected} (the camera's height, width), got {got}"
+        )
+    t = frame.timestamp
+    if not np.isfinite(t) or (last_time is not None and t < last_time):
+        raise DatasetError(
+            f"frame {frame.index}: timestamp {t} must be finite and not before "
+            f"the previous frame's ({last_time})"
+        )

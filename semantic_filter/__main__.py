@@ -37,9 +37,19 @@ def _patches(args: argparse.Namespace) -> int:
     return 0
 
 
+# What matplotlib writes without extra packages; checked first so a wrong name fails at once.
+PICTURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg")
+
+
 def _show(args: argparse.Namespace) -> int:
     from .show import show_classes
 
+    if Path(args.out).suffix.lower() not in PICTURE_SUFFIXES:
+        raise GgcmError(f"--out {args.out}: expected a {', '.join(PICTURE_SUFFIXES)} file name")
+    try:
+        drop = [int(c) for c in args.classes.split(",")] if args.classes else None
+    except ValueError:
+        raise GgcmError(f"--classes must be like 6 or 5,6, got {args.classes!r}") from None
     if args.image:
         import cv2
 
@@ -52,6 +62,8 @@ def _show(args: argparse.Namespace) -> int:
         from pyvslam.odometry import VisualOdometry  # the public per-frame API
 
         seq = _open(args)
+        if not 0 <= args.frame < len(seq):
+            raise GgcmError(f"--frame {args.frame}: {args.seq} has frames 0..{len(seq) - 1}")
         frame = seq.frame(args.frame)
         image = frame.image
         what = f"{args.seq} frame {args.frame}"
@@ -60,7 +72,6 @@ def _show(args: argparse.Namespace) -> int:
         keypoints = (kps.points_xy, kps.sizes)
     else:
         raise GgcmError("show needs --image IMG or --seq NAME [--frame I]")
-    drop = [int(c) for c in args.classes.split(",")] if args.classes else None
     stats = show_classes(
         image,
         args.out,

@@ -92,11 +92,13 @@ def test_sigint_leaves_a_valid_partial_run(tmp_path):
     assert "interrupted" in log.read_text(errors="replace")
     if helpers is None:
         return  # no /proc children list here
-    assert len(helpers) == 1  # pyvslam.backend.helper, started by the run; it goes with it
+    # the helper starts with the first window (none yet after a frame or two); any that was
+    # started goes with its run
+    assert len(helpers) <= 1
     deadline = time.monotonic() + 10
-    while Path(f"/proc/{helpers[0]}").exists() and time.monotonic() < deadline:
+    while any(Path(f"/proc/{h}").exists() for h in helpers) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not Path(f"/proc/{helpers[0]}").exists(), "the helper outlived its run"
+    assert not any(Path(f"/proc/{h}").exists() for h in helpers), "the helper outlived its run"
 
 
 def _helper_children(pid: int) -> list[int] | None:

@@ -24,7 +24,13 @@ import numpy as np
 from ..camera import Camera
 from ..config import FeatureConfig
 from ..errors import DatasetError
-from ..filters import KeypointFilter, validate_detection_mask, validate_keep_mask
+from ..filters import (
+    KeypointFilter,
+    call_filter,
+    validate_detection_mask,
+    validate_keep_mask,
+    validate_stats,
+)
 from ..types import Frame, Keypoints
 from .features import OrbExtractor
 
@@ -99,7 +105,7 @@ class FrontEnd:
         """
         flt = self.keypoint_filter
         if flt is not None and hasattr(flt, "on_frame"):
-            flt.on_frame(frame.index, frame.timestamp)  # a filter that must know which frame
+            call_filter(flt, "on_frame", frame.index, frame.timestamp)  # it must know which frame
         t0 = time.perf_counter()
         detected, n_repeated = self._detect(frame.image, corners)
         detect_ms = ms_since(t0) + (corners.ms if corners is not None else 0.0)
@@ -123,7 +129,9 @@ class FrontEnd:
         mask = None
         if self._uses_detection_mask():
             flt = self.keypoint_filter
-            mask = validate_detection_mask(flt, flt.detection_mask(image), image.shape)
+            mask = validate_detection_mask(
+                flt, call_filter(flt, "detection_mask", image), image.shape
+            )
         lo, hi, _, _ = cv2.minMaxLoc(image)
         if hi - lo < 2:  # blank frame: nothing to detect (minMaxLoc: 10x cheaper than std)
             return Keypoints.empty(), 0
@@ -135,8 +143,9 @@ class FrontEnd:
         flt = self.keypoint_filter
         if flt is None:
             return kps, None, None
-        keep = validate_keep_mask(flt, flt.keep(image, kps.points_xy, kps.sizes), len(kps))
-        stats = flt.stats() if hasattr(flt, "stats") else None
+        keep = call_filter(flt, "keep", image, kps.points_xy, kps.sizes)
+        keep = validate_keep_mask(flt, keep, len(kps))
+        stats = validate_stats(flt, call_filter(flt, "stats")) if hasattr(flt, "stats") else None
         return kps.subset(keep), stats, keep
 
 
