@@ -153,9 +153,10 @@ class MappingConfig:
 class BackendConfig:
     """Local bundle adjustment over the newest keyframe and its covisible neighbours."""
 
-    # "covisibility": the newest keyframe and its covisible ones, every other observer of their
-    # points fixed (ORB-SLAM); "recent": the last window_size keyframes, the oldest fixed
-    window: Literal["covisibility", "recent"] = "covisibility"
+    # "recent": the last window_size keyframes, the oldest fixed; "covisibility": the newest
+    # keyframe and its covisible ones, every other observer of their points fixed (ORB-SLAM's
+    # way; on the KITTI clips, 11 seeds: 0.310 m and 0.142 m median against 0.279 and 0.101)
+    window: Literal["covisibility", "recent"] = "recent"
     # at most this many keyframes optimized (the newest and its covisible); two at least: one
     # fixed (the gauge), one to optimize
     window_size: int = num(8, 2, 1000)

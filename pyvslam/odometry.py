@@ -109,24 +109,16 @@ class VisualOdometry:
         self._finished = False
         self.K = camera.K
         self.front_end = FrontEnd(camera, self.config.features, keypoint_filter, record_keypoints)
-        self._tracker = Tracker(
-            self.config.tracking,
-            self.K,
-            (camera.width, camera.height),
-            self.config.features.scale_factor,
-            seed,
-        )
-        helper = None
-        if self.config.backend.helper_process and self.config.features.frontend_thread:
-            from .backend.helper import shared_helper as helper  # started on the first window
-        self.mapper = LocalMapper(self.K, self.config, helper)
+        self.keypoint_filter = keypoint_filter  # asked on every frame, by the front end
+        size, scale = (camera.width, camera.height), self.config.features.scale_factor
+        self._tracker = Tracker(self.config.tracking, self.K, size, scale, seed)
+        self.mapper = LocalMapper(self.K, self.config, _helper_for(self.config))
         self._starter = MapInitializer(self.K, self.config, seed)
         self.map: Map | None = None
         self.breaks: list[dict] = []
         self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
         self.counts.update(relocalizations=0, reinitializations=0)
-        self._keyframes: list[Keyframe] = []  # every keyframe of every map, in order
-        self._records: list[tuple[float, Keyframe, np.ndarray]] = []  # (t, ref kf, T_kf_cam)
+        self._poses = PoseRecord()
         self._T_cw_last: np.ndarray | None = None
         self._velocity: np.ndarray | None = None  # T_cam_now_cam_prev, per frame
         self._last_ids = np.zeros(0, np.int64)
@@ -134,10 +126,10 @@ class VisualOdometry:
         self._frames_since_kf = 0
         self._lost = 0
 
-    @property
-    def keypoint_filter(self):
-        """The filter the front end asks on every frame (None: keep every keypoint)."""
-        return self.front_end.keypoint_filter
+    def _record_detail(self, prep: PreparedFrame, is_keyframe: bool) -> KeypointDetail | None:
+        if not self.record_keypoints:
+            return None
+        return keypoint_detail(prep, self._last_track, self._poses.keyframes if is_keyframe else [])
 
     # ---- per frame ----------------------------------------------------------------------
     def corners(self, frame: Frame) -> Corners | None:
@@ -153,7 +145,8 @@ class VisualOdometry:
 
         ``frame`` is a :class:`~pyvslam.types.Frame`, or what :meth:`prepare` made of it.
         """
-        self._check_input(frame.frame if isinstance(frame, PreparedFrame) else frame)
+        plain = frame.frame if isinstance(frame, PreparedFrame) else frame
+        check_frame(plain, self.camera, self._last_time, self._finished)  # the public boundary
         prep = frame if isinstance(frame, PreparedFrame) else self.prepare(frame)
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
         self._last_time = frame.timestamp
@@ -185,30 +178,21 @@ class VisualOdometry:
             is_keyframe=out.is_keyframe,
             timings_ms=timings,
             filter_stats=prep.filter_stats,
-            detail=self._detail(prep, out) if self.record_keypoints else None,
+            detail=self._record_detail(prep, out.is_keyframe),
         )
-
-    def _detail(self, prep: PreparedFrame, out: _Outcome) -> KeypointDetail:
-        kf = self._keyframes[-1] if out.is_keyframe and self._keyframes else None
-        new_kf = kf if kf is not None and kf.frame_index == prep.frame.index else None
-        return keypoint_detail(prep, self._last_track, new_kf)
-
-    def _check_input(self, frame: Frame) -> None:
-        """A clear error for what :meth:`process` cannot use (the public boundary)."""
-        check_frame(frame, self.camera, self._last_time, self._finished)
 
     # ---- initialization -----------------------------------------------------------------
     def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
-        first_id = self._keyframes[-1].id + 1 if self._keyframes else 0
+        first_id = self._poses.keyframes[-1].id + 1 if self._poses.keyframes else 0
         new = self._starter.add(frame, kps, uv, first_id)
         if not isinstance(new, NewMap):
-            state = TrackState.NOT_INITIALIZED if not self._keyframes else TrackState.LOST
+            state = TrackState.NOT_INITIALIZED if not self._poses.keyframes else TrackState.LOST
             return _Outcome(state, n_matches=new)
         kf1, kf2 = new.first, new.second
         self.map, self._last_ids = new.map, kf2.point_ids.copy()  # as matched, before BA
         self.mapper.adjust_first_map(new.map)
-        self._keyframes += [kf1, kf2]
-        self._records += [(kf1.timestamp, kf1, np.eye(4)), (kf2.timestamp, kf2, np.eye(4))]
+        self._poses.add_keyframe(kf1)
+        self._poses.add_keyframe(kf2)
         self._velocity = velocity_of(new)
         self._T_cw_last = kf2.T_cam_world
         self._ref_kf, self._frames_since_kf, self._lost = kf2, 0, 0
@@ -249,12 +233,11 @@ class VisualOdometry:
             kf = self.mapper.insert_keyframe(
                 the_map, frame.index, frame.timestamp, T_wc, kps, uv, res.point_ids, timings
             )
-            self._keyframes.append(kf)
-            self._records.append((frame.timestamp, kf, np.eye(4)))
+            self._poses.add_keyframe(kf)
             self._T_cw_last, self._last_ids = kf.T_cam_world, kf.point_ids
             self._ref_kf, self._frames_since_kf = kf, 0
         else:
-            self._records.append((frame.timestamp, self._ref_kf, self._ref_kf.T_cam_world @ T_wc))
+            self._poses.add_frame(frame.timestamp, self._ref_kf, T_wc)
         timings["map"] = ms_since(t0) - timings["ba"]
         timings["ba"] += merge_ms
         return _Outcome(state, T_wc, res.n_matches, res.n_inliers, is_kf)
@@ -286,8 +269,7 @@ class VisualOdometry:
 
     def _apply_last_window(self) -> None:
         if self.mapper.pending and self.map is not None:
-            T_wc = self.mapper.write_pending(self.map, invert(self._T_cw_last))
-            self._T_cw_last = invert(T_wc)
+            self._T_cw_last = invert(self.mapper.write_pending(self.map, invert(self._T_cw_last)))
 
     def close(self) -> None:
         """Write the last window and let go of the helper process; the results stay readable.
@@ -323,26 +305,12 @@ class VisualOdometry:
 
     # ---- results ------------------------------------------------------------------------
     def trajectory(self) -> Trajectory:
-        """Every posed frame with its final estimate, in time order.
-
-        Includes the first view of each initialization, which gets its pose (the map's origin)
-        only when the second view is accepted, after its own FrameResult said NOT_INITIALIZED.
-        """
-        if not self._records:
-            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
-        order = sorted(range(len(self._records)), key=lambda i: self._records[i][0])
-        t = np.array([self._records[i][0] for i in order])
-        T = np.stack([self._records[i][1].T_world_cam @ self._records[i][2] for i in order])
-        return Trajectory(t, T)
+        """Every posed frame with its final estimate, in time order (:class:`PoseRecord`)."""
+        return self._poses.trajectory()
 
     def keyframe_trajectory(self) -> Trajectory:
         """The poses of all keyframes, in time order."""
-        kfs = sorted(self._keyframes, key=lambda kf: kf.timestamp)
-        if not kfs:
-            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
-        return Trajectory(
-            np.array([kf.timestamp for kf in kfs]), np.stack([kf.T_world_cam for kf in kfs])
-        )
+        return self._poses.keyframe_trajectory()
 
     def map_points(self) -> np.ndarray:
         """(N, 3) float64 world points of the current map."""
@@ -357,9 +325,58 @@ class VisualOdometry:
         return np.concatenate([np.zeros((0, 3)), *self._retired_points, *current])
 
 
-def keypoint_detail(prep: PreparedFrame, track: TrackResult | None, new_kf) -> KeypointDetail:
+def _helper_for(config: VOConfig):
+    """The getter of the helper process bundle adjustment runs in, or None (in-process): it
+    pays only while a front-end thread would otherwise wait for gtsam (which holds the GIL)."""
+    if config.backend.helper_process and config.features.frontend_thread:
+        from .backend.helper import shared_helper
+
+        return shared_helper  # started on the first window
+    return None
+
+
+class PoseRecord:
+    """Every posed frame of a run, as a pose relative to a keyframe, so that what bundle
+    adjustment later does to the keyframe carries over to the frames tracked from it."""
+
+    def __init__(self) -> None:
+        self.keyframes: list[Keyframe] = []  # every keyframe of every map, in order
+        self._rows: list[tuple[float, Keyframe, np.ndarray]] = []  # (t, ref kf, T_kf_cam)
+
+    def add_keyframe(self, kf: Keyframe) -> None:
+        self.keyframes.append(kf)
+        self._rows.append((kf.timestamp, kf, np.eye(4)))
+
+    def add_frame(self, timestamp: float, reference: Keyframe, T_world_cam: np.ndarray) -> None:
+        """A frame posed at ``T_world_cam`` (4, 4) while ``reference`` was where it is now."""
+        self._rows.append((timestamp, reference, reference.T_cam_world @ T_world_cam))
+
+    def trajectory(self) -> Trajectory:
+        """Every posed frame with its final estimate, in time order.
+
+        Includes the first view of each initialization, which gets its pose (the map's origin)
+        only when the second view is accepted, after its own FrameResult said NOT_INITIALIZED.
+        """
+        if not self._rows:
+            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
+        rows = sorted(self._rows, key=lambda row: row[0])
+        t = np.array([row[0] for row in rows])
+        return Trajectory(t, np.stack([kf.T_world_cam @ T_kf_cam for _, kf, T_kf_cam in rows]))
+
+    def keyframe_trajectory(self) -> Trajectory:
+        """The poses of all keyframes, in time order."""
+        kfs = sorted(self.keyframes, key=lambda kf: kf.timestamp)
+        if not kfs:
+            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
+        return Trajectory(
+            np.array([kf.timestamp for kf in kfs]), np.stack([kf.T_world_cam for kf in kfs])
+        )
+
+
+def keypoint_detail(prep: PreparedFrame, track: TrackResult | None, kfs: list) -> KeypointDetail:
     """The fate of each kept keypoint of a frame: inlier or outlier of the tracking, or the
-    observer of a point triangulated at its keyframe (``new_kf``, None when it made none)."""
+    observer of a point triangulated at its keyframe (the last of ``kfs`` if it is this frame's)."""
+    new_kf = kfs[-1] if kfs and kfs[-1].frame_index == prep.frame.index else None
     fate = np.zeros(len(prep.keypoints), np.uint8)
     if track is not None:
         fate[track.outlier_idx] = 2

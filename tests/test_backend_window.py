@@ -46,7 +46,9 @@ def _scene(seed: int = 0):
 
 
 def _config(**backend) -> VOConfig:
+    """The covisibility window unless told otherwise."""
     cfg = VOConfig()
+    backend = {"window": "covisibility", **backend}
     return dataclasses.replace(cfg, backend=dataclasses.replace(cfg.backend, **backend))
 
 
@@ -65,8 +67,18 @@ def test_the_window_optimizes_the_covisible_keyframes_and_fixes_the_other_observ
 
 def test_a_young_map_fixes_its_oldest_keyframes_for_the_gauge():
     m, kfs, _ = _scene()
-    window = LocalMapper(K, _config(window_size=8, fixed_keyframes=2))._window(m)
-    assert window.problem.fixed.tolist() == [True, True, False, False]
+    for kind in ("covisibility", "recent"):
+        cfg = _config(window=kind, window_size=8, fixed_keyframes=2)
+        window = LocalMapper(K, cfg)._window(m)
+        assert window.problem.fixed.tolist() == [True, True, False, False], kind
+
+
+def test_the_recent_window_is_the_last_keyframes_with_all_their_points():
+    m, kfs, _ = _scene()
+    window = LocalMapper(K, _config(window="recent", window_size=3, fixed_keyframes=1))._window(m)
+    assert [kf.id for kf in window.keyframes] == [1, 2, 3]
+    assert window.problem.fixed.tolist() == [True, False, False]
+    assert len(window.point_ids) == 85 and len(window.obs_kf) == 60 + 60 + 85
 
 
 def test_apply_writes_poses_removes_outliers_and_keeps_single_view_observations():

@@ -32,8 +32,13 @@ def start(args: list[str], log: Path, cwd: Path) -> subprocess.Popen:
     """``python -m pyvslam ARGS`` with stdout and stderr into ``log``."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with open(log, "wb") as handle:
-        return subprocess.Popen([sys.executable, "-m", "pyvslam", *args], stdout=handle,
-                                stderr=subprocess.STDOUT, cwd=cwd, env=env)
+        return subprocess.Popen(
+            [sys.executable, "-m", "pyvslam", *args],
+            stdout=handle,
+            stderr=subprocess.STDOUT,
+            cwd=cwd,
+            env=env,
+        )
 
 
 def wait_for(condition, proc: subprocess.Popen, what: str) -> None:
@@ -118,12 +123,17 @@ def _helper_children(pid: int) -> list[int] | None:
 
 def test_second_run_on_the_same_folder_is_refused_then_sigterm(tmp_path):
     out = tmp_path / "out"
-    first = start(["run", "--max-frames", "60", "--out", str(out), *FAST], tmp_path / "a.txt",
-                  tmp_path)
+    first = start(
+        ["run", "--max-frames", "60", "--out", str(out), *FAST], tmp_path / "a.txt", tmp_path
+    )
     wait_for(lambda: frames_shown(tmp_path / "a.txt") >= 2, first, "two frames were processed")
     second = subprocess.run(
         [sys.executable, "-m", "pyvslam", "run", "--max-frames", "5", "--out", str(out)],
-        capture_output=True, text=True, cwd=tmp_path, timeout=WAIT_S, check=False,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=WAIT_S,
+        check=False,
     )
     assert second.returncode == 1
     error_lines = [line for line in second.stderr.splitlines() if line.startswith("error:")]
@@ -139,13 +149,30 @@ def test_sigint_during_ablate_keeps_finished_runs(tmp_path):
     out, log = tmp_path / "abl", tmp_path / "log.txt"
     # Runs long enough (40 frames, past the initialization) that the signal lands mid-run rather
     # than after the last one, when the process may already be shutting down.
-    args = ["ablate", "--seq", "demo", "--filters", "none", "--runs", "2", "--max-frames", "40",
-            "--out", str(out), "--executor", "serial", "--no-progress"]
+    args = [
+        "ablate",
+        "--seq",
+        "demo",
+        "--filters",
+        "none",
+        "--runs",
+        "2",
+        "--max-frames",
+        "40",
+        "--out",
+        str(out),
+        "--executor",
+        "serial",
+        "--no-progress",
+    ]
     proc = start(args, log, tmp_path)
     run0 = out / "runs" / "demo" / "none" / "run00"
     run1 = run0.parent / "run01"
-    wait_for(lambda: (run0 / "outcome.json").exists() and (run1 / ".lock").exists(), proc,
-             "the second run started")
+    wait_for(
+        lambda: (run0 / "outcome.json").exists() and (run1 / ".lock").exists(),
+        proc,
+        "the second run started",
+    )
     time.sleep(0.5)  # let it get past its set-up into the frames
     proc.send_signal(signal.SIGINT)
     assert finish(proc) == 130
@@ -175,8 +202,9 @@ def test_unusable_output_folder_fails_before_any_frame(tmp_path, monkeypatch, ca
     monkeypatch.setattr(pyvslam.odometry.VisualOdometry, "process", no_frames)
     out = tmp_path / "out"
     if problem == "full":
-        monkeypatch.setattr(pyvslam.results.shutil, "disk_usage",
-                            lambda path: DiskUsage(10**9, 10**9 - 4096, 4096))
+        monkeypatch.setattr(
+            pyvslam.results.shutil, "disk_usage", lambda path: DiskUsage(10**9, 10**9 - 4096, 4096)
+        )
     elif problem == "unwritable":  # root may write anywhere, so the check itself is simulated
         monkeypatch.setattr(pyvslam.results.os, "access", lambda path, mode: False)
     else:
@@ -264,8 +292,9 @@ def test_interrupt_reported_as_another_error_still_ends_as_interrupted(tmp_path)
     from pyvslam.errors import interrupt_in_chain
 
     with pytest.raises(KeyboardInterrupt, match="signal 15"):
-        pyvslam.run(None, filter=_InterruptInsideCompiledCode(), out=tmp_path / "out",
-                    max_frames=20)
+        pyvslam.run(
+            None, filter=_InterruptInsideCompiledCode(), out=tmp_path / "out", max_frames=20
+        )
     record = json.loads((tmp_path / "out" / "run.json").read_text())
     assert record["partial"] is True and record["frames_processed"] == 5
     try:

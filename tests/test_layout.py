@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "pyvslam"
-CORE = {"errors", "types", "config", "geometry", "descriptors", "camera", "filters"}
+CORE = {"errors", "types", "config", "configs", "geometry", "descriptors", "camera", "filters", "io"}
 ALLOWED = {  # area -> the areas it may import besides its own
     "core": CORE,
     "frontend": CORE,

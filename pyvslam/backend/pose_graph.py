@@ -24,7 +24,7 @@ import gtsam
 import numpy as np
 
 from ..errors import PyVslamError
-from ..loop.sim3 import sim3_inverse, sim3_matrix, sim3_parts
+from ..geometry import sim3_inverse, sim3_matrix, sim3_parts
 
 log = logging.getLogger(__name__)
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import PyVslamError
+from ..geometry import sim3_inverse, sim3_matrix, sim3_parts  # noqa: F401  (part of this API)
 
 log = logging.getLogger(__name__)
 
@@ -54,27 +55,6 @@ class Sim3Estimate:
     @property
     def n_inliers(self) -> int:
         return int(self.inliers.sum())
-
-
-def sim3_matrix(scale: float, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(4, 4) ``[[s R, t], [0, 1]]`` from its parts."""
-    S = np.eye(4)
-    S[:3, :3] = scale * np.asarray(R, np.float64)
-    S[:3, 3] = t
-    return S
-
-
-def sim3_parts(S: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """(scale, R (3, 3), t (3,)) of a (4, 4) similarity (a rigid transform has scale 1)."""
-    A = np.asarray(S, np.float64)[:3, :3]
-    scale = float(np.cbrt(np.linalg.det(A)))
-    return scale, A / scale, np.asarray(S, np.float64)[:3, 3].copy()
-
-
-def sim3_inverse(S: np.ndarray) -> np.ndarray:
-    """Inverse of a (4, 4) similarity: ``[[R^T / s, -R^T t / s], [0, 1]]``."""
-    s, R, t = sim3_parts(S)
-    return sim3_matrix(1.0 / s, R.T, -(R.T @ t) / s)
 
 
 def sim3_from_points(
