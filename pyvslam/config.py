@@ -81,6 +81,13 @@ class TrackingConfig:
     refine_iterations: int = 10  # Gauss-Newton steps per round (most converge in 3-5)
     lost_frames_before_reinit: int = 5  # relocalization attempts before starting a new map
     relocalize_keyframes: int = 5
+    # When the motion model's search finds fewer than 2 * min_inliers points, match the frame
+    # against the frame before, fit the rotation between the two (a homography RANSAC with
+    # rotation_ransac_px, then the best rotation of the inliers' rays) and search again from
+    # it: a hand-held camera changes its turn rate faster than a motion model follows (the
+    # ``handheld`` preset turns it on; a car's frames are not related by a rotation).
+    rotation_prediction: bool = False
+    rotation_ransac_px: float = 4.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,7 +97,9 @@ class MappingConfig:
     keyframe_min_frames: int = 1
     keyframe_max_frames: int = 10
     keyframe_tracked_ratio: float = 0.8
-    keyframe_min_inliers: int = 80  # fewer tracked points: a keyframe now (60 lost KITTI 06, 3/11 seeds)
+    keyframe_min_inliers: int = (
+        80  # fewer tracked points: a keyframe now (60 lost KITTI 06, 3/11 seeds)
+    )
     keyframe_ref_min_obs: int = 3  # reference keyframe points count when seen this often
     min_triangulation_angle_deg: float = 1.0
     max_reprojection_px: float = 2.5
@@ -161,7 +170,9 @@ def _coerce(value: Any, target: type, key: str) -> Any:
                 raise ValueError(value)
             value = target(value)
         except ValueError:
-            raise ConfigError(f"config key {key!r} expects {target.__name__}, got {value!r}") from None
+            raise ConfigError(
+                f"config key {key!r} expects {target.__name__}, got {value!r}"
+            ) from None
     if target is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if target in (int, float, bool, str) and not isinstance(value, target):
@@ -189,7 +200,9 @@ def override(cfg: Any, changes: dict[str, Any], prefix: str = "") -> Any:
         if rest:
             nested.setdefault(head, {})
             if not isinstance(nested[head], dict):
-                raise ConfigError(f"config key {prefix + head!r} is set both as a value and a section")
+                raise ConfigError(
+                    f"config key {prefix + head!r} is set both as a value and a section"
+                )
             nested[head][rest] = value
         else:
             if isinstance(value, dict) and isinstance(nested.get(head), dict):

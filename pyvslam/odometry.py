@@ -28,6 +28,7 @@ import numpy as np
 from .camera import Camera
 from .config import VOConfig
 from .frontend.pipeline import Corners, FrontEnd, PreparedFrame, ms_since, prepared_frames
+from .frontend.rotation import PreviousFrame
 from .frontend.tracker import Tracker, TrackResult
 from .geometry import invert, orthonormalize
 from .initialization import MapInitializer, NewMap, velocity_of
@@ -115,6 +116,7 @@ class VisualOdometry:
         self._T_cw_last: np.ndarray | None = None
         self._velocity: np.ndarray | None = None  # T_cam_now_cam_prev, per frame
         self._last_ids = np.zeros(0, np.int64)
+        self._previous: PreviousFrame | None = None  # the last tracked frame, in this map
         self._ref_kf: Keyframe | None = None
         self._frames_since_kf = 0
         self._lost = 0
@@ -183,7 +185,7 @@ class VisualOdometry:
         self._records += [(kf1.timestamp, kf1, np.eye(4)), (kf2.timestamp, kf2, np.eye(4))]
         self._velocity = velocity_of(new)
         self._T_cw_last = kf2.T_cam_world
-        self._ref_kf, self._frames_since_kf, self._lost = kf2, 0, 0
+        self._ref_kf, self._frames_since_kf, self._lost, self._previous = kf2, 0, 0, None
         state = TrackState.OK if not self.breaks else TrackState.REINITIALIZED
         return _Outcome(state, kf2.T_world_cam.copy(), new.n_matches, new.n_inliers, True)
 
@@ -207,6 +209,7 @@ class VisualOdometry:
         else:  # a PnP fallback's motion too: the latest motion is the best prediction (ORB-SLAM)
             self._velocity = orthonormalize(T_cw @ invert(self._T_cw_last))
         self._T_cw_last, self._last_ids, self._lost = T_cw, res.point_ids, 0
+        self._previous = PreviousFrame(uv, kps.descriptors, T_cw)
         self._frames_since_kf += 1
         t0 = time.perf_counter()
         min_obs = self.config.mapping.keyframe_ref_min_obs if len(the_map.keyframes) > 2 else 2
@@ -242,7 +245,7 @@ class VisualOdometry:
         if self._velocity is not None:
             T_pred = np.linalg.matrix_power(self._velocity, self._lost + 1) @ self._T_cw_last
         points = the_map.points(local)
-        res = self._tracker.track(points, uv, kps.descriptors, kps.octaves, T_pred)
+        res = self._tracker.track(points, uv, kps.descriptors, kps.octaves, T_pred, self._previous)
         the_map.count_tracking(res.visible_ids, res.found_ids)
         if res.T_cam_world is None:
             recent = the_map.local_point_ids(cfg.tracking.relocalize_keyframes)

@@ -19,6 +19,7 @@ from ..geometry import level_sigma, project_world
 from ..types import MapPoints
 from .matching import match_brute_force, search_by_projection
 from .pose import pnp_ransac, refine_pose
+from .rotation import PreviousFrame, rotated_prediction, rotation_between
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +81,7 @@ class Tracker:
         desc: np.ndarray,
         octaves: np.ndarray,
         T_pred: np.ndarray | None,
+        previous: PreviousFrame | None = None,
     ) -> TrackResult:
         """Pose of a frame whose keypoints are ``uv`` (N, 2) undistorted, ``desc`` (N, 32).
 
@@ -87,6 +89,8 @@ class Tracker:
             points: the local map points to search for.
             uv, desc, octaves: the frame's keypoints.
             T_pred: (4, 4) predicted T_cam_world (motion model), or None to use PnP only.
+            previous: the frame before, for a second prediction from the rotation between
+                the two frames when the first finds few points (``rotation_prediction``).
         """
         cfg = self.config
         n = len(uv)
@@ -96,7 +100,7 @@ class Tracker:
         sigma = level_sigma(octaves, self.scale_factor)
         tree = cKDTree(uv)
         local_ids, xyz, pdesc = points.ids, points.xyz, points.descriptors
-        T, pairs, used_pnp = self._first_matches(T_pred, xyz, pdesc, uv, desc, tree)
+        T, pairs, used_pnp = self._first_matches(T_pred, previous, xyz, pdesc, uv, desc, tree)
         n_matches = len(pairs)
         if T is None:
             return TrackResult(None, none.point_ids, n_matches, 0, True)
@@ -117,8 +121,9 @@ class Tracker:
         point_ids[pairs[inl, 1]] = local_ids[pairs[inl, 0]]
         return TrackResult(T, point_ids, n_matches, n_inl, used_pnp, *seen)
 
-    def _first_matches(self, T_pred, xyz, pdesc, uv, desc, tree):
-        """(T, pairs, used_pnp): search around the prediction (widening once), else PnP."""
+    def _first_matches(self, T_pred, previous, xyz, pdesc, uv, desc, tree):
+        """(T, pairs, used_pnp): search around the prediction (widening once), around the
+        rotation from the frame before when that found few, else PnP."""
         cfg = self.config
         pairs = np.zeros((0, 2), np.int64)
         if T_pred is not None:
@@ -126,6 +131,25 @@ class Tracker:
                 pairs = self._search(T_pred, xyz, pdesc, uv, desc, tree, radius)
                 if len(pairs) >= 2 * cfg.min_inliers:
                     break
+        if len(pairs) < 2 * cfg.min_inliers and previous is not None and cfg.rotation_prediction:
+            R, _ = rotation_between(
+                previous.uv,
+                previous.descriptors,
+                uv,
+                desc,
+                self.K,
+                cfg.rotation_ransac_px,
+                self.seed,
+                cfg.min_inliers,
+            )
+            if R is not None:
+                T_rot = rotated_prediction(previous, R)
+                found = self._search(T_rot, xyz, pdesc, uv, desc, tree, cfg.search_radius_px)
+                log.debug(
+                    "rotation prediction: %d matches (motion model: %d)", len(found), len(pairs)
+                )
+                if len(found) > len(pairs):
+                    T_pred, pairs = T_rot, found
         if len(pairs) >= cfg.min_inliers:
             return T_pred, pairs, False
         T, pairs = self._pnp(xyz, pdesc, uv, desc)
