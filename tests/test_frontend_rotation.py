@@ -58,6 +58,6 @@ def test_the_prediction_turns_the_camera_about_its_centre():
     R = so3_exp(np.radians([0.0, 5.0, 0.0]))
     prev = PreviousFrame(np.zeros((0, 2)), np.zeros((0, 32), np.uint8), T_cw)
     T_new = rotated_prediction(prev, R)
-    centre = lambda T: -T[:3, :3].T @ T[:3, 3]  # noqa: E731
+    centre = lambda T: -T[:3, :3].T @ T[:3, 3]
     np.testing.assert_allclose(centre(T_new), centre(T_cw), atol=1e-12)
     np.testing.assert_allclose(T_new[:3, :3], R @ T_cw[:3, :3], atol=1e-12)

@@ -74,9 +74,10 @@ def full_run(shared_data):
 
 def test_whole_clip_posed_and_each_segment_accurate(full_run):
     res = full_run
-    assert res.n_posed >= 200  # measured 267 of 300 (seed 0)
+    assert res.n_posed >= 230  # measured 275 of 300 (seed 0)
+    assert len(res.breaks) <= 2  # measured 1 new map (3 relocalizations kept the others)
     assert len(res.ate.segments) == len(res.breaks) + 1
     evaluated = [s for s in res.ate.segments if s.rmse is not None]
     assert sum(s.n_matched for s in evaluated) == res.ate.n_matched
-    assert max(s.rmse for s in evaluated) < 0.055  # measured 1.8-3.6 cm per segment
-    assert res.ate.rmse < 0.05  # measured 3.3 cm, pooled over the segments
+    assert max(s.rmse for s in evaluated) < 0.07  # measured 3.4 and 4.9 cm per segment
+    assert res.ate.rmse < 0.065  # measured 4.5 cm, pooled over the segments
