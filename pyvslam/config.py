@@ -123,6 +123,13 @@ class TrackingConfig:
     # relocalization attempts before starting a new map
     lost_frames_before_reinit: int = num(5, 0, COUNT)
     relocalize_keyframes: int = num(5, 1, 1000)
+    # When the motion model's search finds fewer than 2 * min_inliers points, match the frame
+    # against the frame before, fit the rotation between the two (a homography RANSAC with
+    # rotation_ransac_px, then the best rotation of the inliers' rays) and search again from
+    # it: a hand-held camera changes its turn rate faster than a motion model follows (the
+    # ``handheld`` preset turns it on; a car's frames are not related by a rotation).
+    rotation_prediction: bool = False
+    rotation_ransac_px: float = num(4.0, 0.0, 100.0, lo_open=True)
 
 
 @dataclasses.dataclass(frozen=True)
