@@ -99,7 +99,10 @@ def test_map_segments_from_break_frames():
 def test_run_summary_counts_segments():
     est, gt, t_break = two_maps()
     res = evaluate_segments(split_at_times(est, [t_break]), gt)
-    run = RunResult("clip", "none", est, est, [{}] * 100, {"reinitializations": 1}, ate=res)
+    frames = [
+        {"index": i, "timestamp": float(t), "state": "OK"} for i, t in enumerate(est.timestamps)
+    ]
+    run = RunResult("clip", "none", est, est, frames, {"reinitializations": 1}, ate=res)
     assert "2 segments" in run.summary()
 
 
