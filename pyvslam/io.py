@@ -411,3 +411,14 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
     text = json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
     with atomic_write(path) as handle:
         handle.write(text + "\n")
+
+
+def make_writable_dir(folder: Path, error: type[Exception], what: str) -> None:
+    """Create ``folder`` (and its parents) and check it can be written into, or raise ``error``
+    naming it as ``what`` (``"results folder"``)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise error(f"cannot create {what} {folder}: {exc.strerror}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise error(f"{what} {folder} is not writable")

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import OutputError
+from .io import make_writable_dir
 
 LOCK_NAME = ".lock"
 OUTPUT_NAMES = (
@@ -90,12 +91,7 @@ def claim(path: Path, overwrite: bool = False) -> OutputFolder:
     """
     path = Path(path)
     _check_names_fit(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create results folder {path}: {exc.strerror}") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise OutputError(f"results folder {path} is not writable")
+    make_writable_dir(path, OutputError, "results folder")
     free = shutil.disk_usage(path).free
     if free < MIN_FREE_BYTES:
         raise OutputError(f"results folder {path} has only {free // 1024} KiB free")

@@ -94,7 +94,9 @@ def test_an_odometry_starts_no_process_until_it_optimizes_and_close_lets_go():
     from pyvslam.datasets import open_sequence
 
     seq = open_sequence(None)
-    shared_helper().close()
+    shared = shared_helper()
+    shared.close()
+    shared.users = 0  # odometries of earlier tests that were never closed still count
     with VisualOdometry(seq.camera) as vo:
         assert vo.mapper._helper is None  # constructing it started nothing
         i = 0

@@ -26,7 +26,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..errors import DownloadError
-from ..io import make_temp_dir
+from ..io import make_temp_dir, make_writable_dir
 from . import resolve_data_root
 from .registry import (
     DEMO_NAME,
@@ -87,7 +87,7 @@ def download(
     if (target / "rgb.txt").is_file():
         log.info("%s is already in %s", canon, target)
         return target
-    _make_writable_folder(target.parent)
+    make_writable_dir(target.parent, DownloadError, "the download folder")
     part = target.parent / f"{target.name}.tgz.part"
     log.info("downloading %s to %s", url, part)
     fetch(url, part, progress=progress)
@@ -126,15 +126,6 @@ def check_sha256(sha256: str | None) -> str | None:
     if len(text) != 64 or any(c not in "0123456789abcdef" for c in text):
         raise DownloadError(f"--sha256 {sha256!r} is not a sha256 digest (64 hex digits)")
     return text
-
-
-def _make_writable_folder(folder: Path) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise DownloadError(f"cannot create the download folder {folder}: {exc.strerror}") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise DownloadError(f"the download folder {folder} is not writable")
 
 
 def kitti_instructions(name: str, root: Path) -> str:

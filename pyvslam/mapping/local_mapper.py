@@ -122,14 +122,12 @@ class LocalMapper:
         if backend.enabled and n_before % max(backend.every_keyframes, 1) == 0:
             t0 = time.perf_counter()
             window = self._window(the_map)
-            if window is None:
-                pass
-            elif backend.deferred_s > 0:
+            if window is not None and backend.deferred_s > 0:
                 helper = self.helper
                 ticket = helper.submit(window.problem, **window.options) if helper else None
                 self._pending = (window, ticket, kf)
-            else:
-                self._write(the_map, window, solve_window(window, self.helper))
+            elif window is not None:
+                self._write(the_map, window, self._solve(window))
             timings["ba"] += _ms(t0)
         return kf
 
