@@ -235,6 +235,7 @@ def run(
     progress: bool = False,
     viz: bool = False,
     rrd: str | Path | None = None,
+    blackout: str | tuple[int, int] | None = None,
 ) -> RunResult:
     """Run the monocular odometry over one sequence.
 
@@ -256,6 +257,8 @@ def run(
         viz: stream the run to a rerun viewer it starts (the ``viz`` extra).
         rrd: write the same recording to this ``.rrd`` file. With ``viz`` or ``rrd`` the
             results folder also gets ``frames.npz`` (keypoints and their fates, for ``view``).
+        blackout: frames ``(first, last)`` or ``"first-last"`` (both included) replaced by black
+            images, to see the odometry lose the camera and find it again; ``run.json`` says so.
     Returns:
         A :class:`RunResult`.
     """
@@ -268,6 +271,11 @@ def run(
     n_total = _check_max_frames(max_frames)
     sequence = open_sequence(seq, data_root=data_root, images=images, video=video, camera=camera)
     sequence.check_setup()  # a camera of another size, float images: stop before any frame
+    if blackout is not None:
+        from .datasets.blackout import BlackedOut, parse_frames
+
+        first, last = parse_frames(blackout) if isinstance(blackout, str) else blackout
+        sequence = BlackedOut(sequence, int(first), int(last))
     if isinstance(filter, str) or filter is None:
         flt = make_filter(filter, filter_args)
     else:
@@ -493,6 +501,10 @@ class _RunState:
                 "fps": round(len(self.records) / self.seconds, 3) if self.seconds > 0 else 0.0,
                 "counts": self.counts(),
                 "breaks": list(getattr(self.vo, "breaks", [])),
+                "losses": list(getattr(self.vo, "losses", [])),
+                "loops": list(getattr(self.vo, "loops", [])),
+                "merges": list(getattr(self.vo, "merges", [])),
+                "blackout": getattr(self.sequence, "blackout", None),
                 "ate": ate.as_dict() if ate is not None else None,
                 "config": cfg.to_dict(self.config),
                 "versions": versions(),

@@ -23,6 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--video", help="a video file (needs --camera)")
     src.add_argument("--camera", help="camera file in ORB-SLAM3 settings YAML format")
     src.add_argument("--max-frames", type=int, help="stop after this many frames")
+    src.add_argument("--blackout", metavar="FIRST-LAST",
+                     help="replace these frames (both included) by black images, e.g. 60-64")
     flt = p.add_argument_group("keypoint filter")
     flt.add_argument("--filter", default="none",
                      help="none | ggcm | yolo | synth_mask | module:Class")
@@ -66,6 +68,7 @@ def main(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         viz=args.viz,
         rrd=args.rrd,
+        blackout=args.blackout,
     )
     print(result.summary())
     if result.ate is not None:

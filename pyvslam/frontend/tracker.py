@@ -32,6 +32,10 @@ ENOUGH_MATCHES = 2
 # Lowe's ratio of the PnP fallback's brute-force matches: stricter than tracking.ratio, since
 # no predicted position narrows the candidates there.
 PNP_MATCH_RATIO = 0.75
+# The first refinement may keep this share of min_inliers and still go on: its pose, good
+# though built on few points, lets the tight second search find the ones the wide first missed
+# (after a blackout, most of the map is a little off its prediction).
+FIRST_PASS_SHARE = 0.5
 
 
 def _no_ids() -> np.ndarray:
@@ -117,7 +121,7 @@ class Tracker:
         if T is None:
             return TrackResult(None, none.point_ids, n_matches, 0, True)
         T, inl = self._refine(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]])
-        if inl.sum() < cfg.min_inliers:
+        if inl.sum() < FIRST_PASS_SHARE * cfg.min_inliers:
             return TrackResult(None, none.point_ids, n_matches, int(inl.sum()), used_pnp)
         # Second pass with the refined pose: a tight radius finds the points the first missed.
         pairs = self._search(T, xyz, pdesc, uv, desc, tree, cfg.refine_radius_px)
