@@ -192,6 +192,35 @@ class BackendConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """Place recognition at each keyframe: loops closed and maps merged (ORB-SLAM3's)."""
+
+    enabled: bool = True
+    # a place seen by an earlier map (after a reinitialization) joins the two maps
+    merge: bool = True
+    # a loop's keyframes this many apart at least; as many keyframes between two loops
+    min_keyframes_apart: int = num(20, 1, COUNT)
+    # consecutive keyframes that must see the place before it is accepted (ORB-SLAM: 3)
+    consistency: int = num(2, 0, 100)
+    max_hamming: int = num(50, 0, BITS)
+    ratio: float = num(0.75, 0.0, 1.0, lo_open=True)
+    # landmark matches the Sim(3) must explain
+    min_inliers: int = num(20, 3, COUNT)
+    # keypoints of the new keyframe the recognized group must find, projected by the Sim(3)
+    min_matches: int = num(40, 1, COUNT)
+    search_radius_px: float = num(10.0, 0.0, PIXELS, lo_open=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class RelocalizationConfig:
+    """A lost frame is posed against the keyframes of the map it resembles (bag of words)."""
+
+    enabled: bool = True
+    # keyframe groups tried per lost frame, best first
+    candidates: int = num(3, 1, 100)
+
+
+@dataclasses.dataclass(frozen=True)
 class VOConfig:
     """Everything the odometry reads."""
 
@@ -200,6 +229,8 @@ class VOConfig:
     tracking: TrackingConfig = dataclasses.field(default_factory=TrackingConfig)
     mapping: MappingConfig = dataclasses.field(default_factory=MappingConfig)
     backend: BackendConfig = dataclasses.field(default_factory=BackendConfig)
+    loop: LoopConfig = dataclasses.field(default_factory=LoopConfig)
+    relocalization: RelocalizationConfig = dataclasses.field(default_factory=RelocalizationConfig)
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

@@ -26,21 +26,31 @@ from typing import Self
 
 import numpy as np
 
+from .atlas import Atlas, PoseRecord
 from .camera import Camera
 from .config import VOConfig, check_camera_fits, check_seed
 from .config import resolve as resolve_config
 from .errors import DatasetError, UsageError
+from .frontend.motion import MotionModel
 from .frontend.pipeline import Corners, FrontEnd, PreparedFrame, ms_since, prepared_frames
 from .frontend.rotation import PreviousFrame
 from .frontend.tracker import Tracker, TrackResult
-from .geometry import invert, orthonormalize
+from .geometry import invert
 from .initialization import MapInitializer, NewMap, velocity_of
 from .mapping.keyframes import need_keyframe, reference_tracked
 from .mapping.local_mapper import LocalMapper
 from .mapping.map import Keyframe, Map
 from .types import Frame, KeypointDetail, Keypoints, TrackState, Trajectory
 
-__all__ = ["STAGES", "Corners", "FrameResult", "PreparedFrame", "VisualOdometry", "prepared_frames"]
+__all__ = [
+    "STAGES",
+    "Corners",
+    "FrameResult",
+    "PoseRecord",
+    "PreparedFrame",
+    "VisualOdometry",
+    "prepared_frames",
+]
 
 log = logging.getLogger(__name__)
 
@@ -102,11 +112,11 @@ class VisualOdometry:
         self.camera = camera
         self.record_keypoints = record_keypoints
         self._last_track: TrackResult | None = None  # record_keypoints: this frame's
-        self._retired_points: list[np.ndarray] = []  # surviving points of maps given up
         self.config = resolve_config(config)  # the same kinds of config run() accepts
         check_camera_fits(camera, self.config)
         self.seed = check_seed(seed)
         self._last_time: float | None = None  # of the last frame processed: time runs forward
+        self._last_index = -1
         self._finished = False
         self.K = camera.K
         self.front_end = FrontEnd(camera, self.config.features, keypoint_filter, record_keypoints)
@@ -116,17 +126,20 @@ class VisualOdometry:
         self.mapper = LocalMapper(self.K, self.config, _helper_for(self.config))
         self._starter = MapInitializer(self.K, self.config, seed)
         self.map: Map | None = None
-        self.breaks: list[dict] = []
+        self.atlas = Atlas(self.K, self.config, seed)  # every map; its breaks, loops, merges
+        self.breaks, self.loops, self.merges = (
+            self.atlas.breaks,
+            self.atlas.loops,
+            self.atlas.merges,
+        )
+        self.losses = self.atlas.losses
         self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
-        self.counts.update(relocalizations=0, reinitializations=0)
-        self._poses = PoseRecord()
-        self._T_cw_last: np.ndarray | None = None
-        self._velocity: np.ndarray | None = None  # T_cam_now_cam_prev, per frame
-        self._last_ids = np.zeros(0, np.int64)
-        self._previous: PreviousFrame | None = None  # the last tracked frame, in this map
+        self.counts.update(relocalizations=0, reinitializations=0, loops=0, merges=0)
+        self._poses = self.atlas.poses
+        self.motion = MotionModel()
+        self._last_ids = np.zeros(0, np.int64)  # the points the last frame tracked
         self._ref_kf: Keyframe | None = None
-        self._frames_since_kf = 0
-        self._lost = 0
+        self._frames_since_kf, self._lost = 0, 0  # frames since the last keyframe; lost
 
     def _record_detail(self, prep: PreparedFrame, is_keyframe: bool) -> KeypointDetail | None:
         if not self.record_keypoints:
@@ -151,7 +164,7 @@ class VisualOdometry:
         check_frame(plain, self.camera, self._last_time, self._finished)  # the public boundary
         prep = frame if isinstance(frame, PreparedFrame) else self.prepare(frame)
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
-        self._last_time = frame.timestamp
+        self._last_time, self._last_index = frame.timestamp, frame.index
         timings = dict.fromkeys(STAGES, 0.0)
         timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
         self._last_track = None
@@ -192,12 +205,13 @@ class VisualOdometry:
             return _Outcome(state, n_matches=new)
         kf1, kf2 = new.first, new.second
         self.map, self._last_ids = new.map, kf2.point_ids.copy()  # as matched, before BA
+        self.atlas.add_map(new.map)
         self.mapper.adjust_first_map(new.map)
-        self._poses.add_keyframe(kf1)
-        self._poses.add_keyframe(kf2)
-        self._velocity = velocity_of(new)
-        self._T_cw_last = kf2.T_cam_world
-        self._ref_kf, self._frames_since_kf, self._lost, self._previous = kf2, 0, 0, None
+        for kf in (kf1, kf2):
+            self._poses.add_keyframe(kf)
+            self.atlas.index(kf, new.map)
+        self.motion.start(kf2.T_cam_world, velocity_of(new))
+        self._ref_kf, self._frames_since_kf, self._lost = kf2, 0, 0
         state = TrackState.OK if not self.breaks else TrackState.REINITIALIZED
         return _Outcome(state, kf2.T_world_cam.copy(), new.n_matches, new.n_inliers, True)
 
@@ -207,38 +221,39 @@ class VisualOdometry:
         merge_ms = 0.0
         if self.mapper.due(frame.timestamp):  # the last keyframe's window, optimized meanwhile
             t0 = time.perf_counter()
-            self._T_cw_last = invert(self.mapper.write_pending(the_map, invert(self._T_cw_last)))
+            self._write_pending()
             merge_ms = ms_since(t0)
         t0 = time.perf_counter()
         res = self._last_track = self._track_pose(the_map, kps, uv)
         timings["track"] = ms_since(t0)
         if res.T_cam_world is None:
-            return self._on_lost(frame, kps, uv, res.n_matches, res.n_inliers)
+            return self._on_lost(frame, kps, uv, res)
         state = TrackState.OK if self._lost == 0 else TrackState.RELOCALIZED
         T_cw = res.T_cam_world
         if self._lost:
             self.counts["relocalizations"] += 1
-        else:  # a PnP fallback's motion too: the latest motion is the best prediction (ORB-SLAM)
-            self._velocity = orthonormalize(T_cw @ invert(self._T_cw_last))
-        self._T_cw_last, self._last_ids, self._lost = T_cw, res.point_ids, 0
-        self._previous = PreviousFrame(uv, kps.descriptors, T_cw)
+            self.atlas.end_loss(frame.index, "relocalized", self._lost)
+        # a PnP fallback's motion too: the latest motion is the best prediction (ORB-SLAM)
+        self.motion.tracked(T_cw, PreviousFrame(uv, kps.descriptors, T_cw), not self._lost)
+        self._last_ids, self._lost = res.point_ids, 0
         self._frames_since_kf += 1
         t0 = time.perf_counter()
         min_obs = self.config.mapping.keyframe_ref_min_obs if len(the_map.keyframes) > 2 else 2
-        is_kf = need_keyframe(
-            res.n_inliers,
-            reference_tracked(the_map, self._ref_kf, min_obs),
-            self._frames_since_kf,
-            self.config.mapping,
-        )
+        n_ref = reference_tracked(the_map, self._ref_kf, min_obs)
+        is_kf = need_keyframe(res.n_inliers, n_ref, self._frames_since_kf, self.config.mapping)
         T_wc = invert(T_cw)
         if is_kf:
             kf = self.mapper.insert_keyframe(
                 the_map, frame.index, frame.timestamp, T_wc, kps, uv, res.point_ids, timings
             )
             self._poses.add_keyframe(kf)
-            self._T_cw_last, self._last_ids = kf.T_cam_world, kf.point_ids
+            self.motion.T_cw_last, self._last_ids = kf.T_cam_world, kf.point_ids
             self._ref_kf, self._frames_since_kf = kf, 0
+            fix = self.atlas.recognize(kf, the_map, frame.index, self._apply_last_window)
+            if fix is not None:  # a loop closed or maps merged: the map moved, the motion too
+                self.counts[fix.kind + "s"] += 1
+                self.motion.moved(kf.T_cam_world, fix.scale)
+                T_wc = kf.T_world_cam.copy()
         else:
             self._poses.add_frame(frame.timestamp, self._ref_kf, T_wc)
         timings["map"] = ms_since(t0) - timings["ba"]
@@ -250,29 +265,34 @@ class VisualOdometry:
         else (a stop, a frozen frame, a lost camera) PnP against recent keyframes' points."""
         cfg = self.config
         local = the_map.local_point_ids(cfg.mapping.local_keyframes, also=self._last_ids)
-        # While lost, the last velocity still says where a moving camera went (a car keeps
-        # driving through a few black frames).
-        T_pred = self._T_cw_last
-        if self._velocity is not None:
-            T_pred = np.linalg.matrix_power(self._velocity, self._lost + 1) @ self._T_cw_last
-        points = the_map.points(local)
-        res = self._tracker.track(points, uv, kps.descriptors, kps.octaves, T_pred, self._previous)
+        T_pred, points = self.motion.predict(self._lost), the_map.points(local)
+        res = self._tracker.track(
+            points, uv, kps.descriptors, kps.octaves, T_pred, self.motion.previous
+        )
         the_map.count_tracking(res.visible_ids, res.found_ids)
         if res.T_cam_world is None:
             recent = the_map.local_point_ids(cfg.tracking.relocalize_keyframes)
             res = self._tracker.relocalize(the_map.points(recent), uv, kps.descriptors, kps.octaves)
             the_map.count_tracking(res.visible_ids, res.found_ids)
+        if res.T_cam_world is None:  # the keyframes of the whole map it looks like
+            res = self.atlas.relocalize(self._tracker, the_map, kps, uv) or res
         return res
 
     def finish(self) -> None:
         """Write the last deferred window into the map (``backend.deferred_s``): call after the
         last frame, before reading the trajectory; no frame may follow. Nothing to do otherwise."""
+        if self._lost and not self._finished:  # lost to the end: that loss is recorded too
+            self.atlas.end_loss(self._last_index + 1, "sequence ended", self._lost)
         self._finished = True
         self._apply_last_window()
 
     def _apply_last_window(self) -> None:
         if self.mapper.pending and self.map is not None:
-            self._T_cw_last = invert(self.mapper.write_pending(self.map, invert(self._T_cw_last)))
+            self._write_pending()
+
+    def _write_pending(self) -> None:  # the last pose follows the window's correction
+        T_wc = self.mapper.write_pending(self.map, invert(self.motion.T_cw_last))
+        self.motion.T_cw_last = invert(T_wc)
 
     def close(self) -> None:
         """Write the last window and let go of the helper process; the results stay readable.
@@ -286,25 +306,17 @@ class VisualOdometry:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _on_lost(
-        self, frame: Frame, kps: Keypoints, uv: np.ndarray, n_matches: int, n_inliers: int
-    ) -> _Outcome:
+    def _on_lost(self, frame: Frame, kps: Keypoints, uv: np.ndarray, res: TrackResult) -> _Outcome:
         self._lost += 1
         if self._lost > self.config.tracking.lost_frames_before_reinit:
-            self.breaks.append(
-                {"frame": frame.index, "reason": f"lost for {self._lost - 1} frames"}
-            )
             self.counts["reinitializations"] += 1
-            log.info(
-                "frame %d: lost for %d frames, starting a new map", frame.index, self._lost - 1
-            )
+            self.atlas.start_over(frame.index, self._lost - 1)
             self._apply_last_window()  # the old map's last window, before the map is let go
-            self._retired_points.append(self.map.surviving_points())
-            self._starter.anchor = invert(self._T_cw_last)
+            self._starter.anchor = invert(self.motion.T_cw_last)
             self._starter.reset()
             self.map, self._lost = None, 0
             self._initialize(frame, kps, uv)
-        return _Outcome(TrackState.LOST, None, n_matches, n_inliers)
+        return _Outcome(TrackState.LOST, None, res.n_matches, res.n_inliers)
 
     # ---- results ------------------------------------------------------------------------
     def trajectory(self) -> Trajectory:
@@ -317,15 +329,12 @@ class VisualOdometry:
 
     def map_points(self) -> np.ndarray:
         """(N, 3) float64 world points of the current map."""
-        if self.map is None:
-            return np.zeros((0, 3))
-        return self.map.xyz[self.map.point_ids()].copy()
+        return np.zeros((0, 3)) if self.map is None else self.map.xyz[self.map.point_ids()].copy()
 
     def surviving_points(self) -> np.ndarray:
         """(N, 3) float64 every point that was never culled: those of the current map, those
         forgotten with old keyframes, and those of maps given up after a loss."""
-        current = [self.map.surviving_points()] if self.map is not None else []
-        return np.concatenate([np.zeros((0, 3)), *self._retired_points, *current])
+        return self.atlas.surviving_points()
 
 
 def _helper_for(config: VOConfig):
@@ -336,44 +345,6 @@ def _helper_for(config: VOConfig):
 
         return shared_helper  # started on the first window
     return None
-
-
-class PoseRecord:
-    """Every posed frame of a run, as a pose relative to a keyframe, so that what bundle
-    adjustment later does to the keyframe carries over to the frames tracked from it."""
-
-    def __init__(self) -> None:
-        self.keyframes: list[Keyframe] = []  # every keyframe of every map, in order
-        self._rows: list[tuple[float, Keyframe, np.ndarray]] = []  # (t, ref kf, T_kf_cam)
-
-    def add_keyframe(self, kf: Keyframe) -> None:
-        self.keyframes.append(kf)
-        self._rows.append((kf.timestamp, kf, np.eye(4)))
-
-    def add_frame(self, timestamp: float, reference: Keyframe, T_world_cam: np.ndarray) -> None:
-        """A frame posed at ``T_world_cam`` (4, 4) while ``reference`` was where it is now."""
-        self._rows.append((timestamp, reference, reference.T_cam_world @ T_world_cam))
-
-    def trajectory(self) -> Trajectory:
-        """Every posed frame with its final estimate, in time order.
-
-        Includes the first view of each initialization, which gets its pose (the map's origin)
-        only when the second view is accepted, after its own FrameResult said NOT_INITIALIZED.
-        """
-        if not self._rows:
-            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
-        rows = sorted(self._rows, key=lambda row: row[0])
-        t = np.array([row[0] for row in rows])
-        return Trajectory(t, np.stack([kf.T_world_cam @ T_kf_cam for _, kf, T_kf_cam in rows]))
-
-    def keyframe_trajectory(self) -> Trajectory:
-        """The poses of all keyframes, in time order."""
-        kfs = sorted(self.keyframes, key=lambda kf: kf.timestamp)
-        if not kfs:
-            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
-        return Trajectory(
-            np.array([kf.timestamp for kf in kfs]), np.stack([kf.T_world_cam for kf in kfs])
-        )
 
 
 def keypoint_detail(prep: PreparedFrame, track: TrackResult | None, kfs: list) -> KeypointDetail:

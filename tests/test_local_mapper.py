@@ -26,7 +26,7 @@ def test_every_second_keyframe_with_a_deferred_window_keeps_the_next_prediction_
         if r.is_keyframe and vo.map is not None and len(vo.map.keyframes) > 2:
             # the window written at this keyframe moved it: tracking goes on from where it is
             # now, not from the pose it was tracked at
-            assert np.array_equal(vo._T_cw_last, vo.map.keyframes[-1].T_cam_world), r.index
+            assert np.array_equal(vo.motion.T_cw_last, vo.map.keyframes[-1].T_cam_world), r.index
             checked += 1
     vo.finish()
     n_kf = len(vo.map.keyframes)

@@ -183,7 +183,14 @@ def test_view_without_rerun_names_the_extra(monkeypatch):
 def test_released_keyframes_hand_their_points_to_the_archive():
     m = Map()
     n = 5
-    kps = Keypoints.empty()
+    kps = Keypoints(
+        np.zeros((n, 2), np.float32),
+        np.ones(n, np.float32),
+        np.zeros(n, np.int64),
+        np.zeros(n, np.float32),
+        np.ones(n, np.float32),
+        np.zeros((n, 32), np.uint8),
+    )
     ids = m.add_points(
         np.arange(3 * n, dtype=float).reshape(n, 3), np.zeros((n, 32), np.uint8), 0, n_obs=0
     )
@@ -193,4 +200,5 @@ def test_released_keyframes_hand_their_points_to_the_archive():
     m.release_old_keyframes(keep=2)
     assert m.n_points == 3
     assert len(m.surviving_points()) == n  # the two forgotten points are still in the results
-    np.testing.assert_array_equal(m.forgotten[0], [[0, 1, 2], [3, 4, 5]])
+    np.testing.assert_array_equal(np.flatnonzero(m.forgotten), [0, 1])
+    np.testing.assert_array_equal(m.keyframes[0].archive.point_ids, ids)  # as it saw them

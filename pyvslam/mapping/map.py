@@ -4,7 +4,10 @@ Map points live in flat numpy arrays indexed by point id (position, descriptor, 
 the tracker can project all local points at once. A keyframe holds, per keypoint, the id of the
 point it observes (-1 for none); that array is the only record of observations, so removing a
 point means clearing it from the keyframes that still hold full data. Old keyframes keep only
-their pose (``Keyframe.release``), which bounds memory on long runs.
+their pose and their :class:`Landmarks` (``Keyframe.release``), which bounds memory on long runs
+and still lets a place be recognized when the camera comes back to it: relocalization and loop
+closing match against landmarks, and a point forgotten with its keyframes is revived when it is
+seen again (ids are never reused, so its row still holds it).
 
 Everything that changes the map goes through a method of :class:`Map`: new keyframes and
 points, triangulated points, poses and points from bundle adjustment, removed observations,
@@ -16,15 +19,44 @@ can tell whether the map moved under it.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import MapError
-from ..geometry import invert
+from ..geometry import invert, sim3_inverse, sim3_parts, transform
 from ..types import Keypoints, MapPoints
 from .covisibility import CovisibilityGraph, shared_points
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Landmarks:
+    """The keypoints of a keyframe that observe map points, and those points in the
+    keyframe's own camera frame (so they move with the keyframe when a loop corrects it).
+
+    Attributes:
+        point_ids: (M,) int64 the points' ids (a forgotten point's row still holds it).
+        descriptors: (M, 32) uint8; octaves: (M,) pyramid levels; uv: (M, 2) undistorted
+            pixels, of the keyframe's keypoints.
+        p_cam: (M, 3) float64 the points, in the keyframe's camera frame.
+    """
+
+    point_ids: np.ndarray
+    descriptors: np.ndarray
+    octaves: np.ndarray
+    uv: np.ndarray
+    p_cam: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.point_ids)
+
+    def scaled(self, scale: float) -> Landmarks:
+        """The same landmarks after their keyframe's map was scaled by ``scale``."""
+        return Landmarks(
+            self.point_ids, self.descriptors, self.octaves, self.uv, self.p_cam * scale
+        )
 
 
 class Keyframe:
@@ -37,6 +69,7 @@ class Keyframe:
         keypoints: the frame's (filtered) keypoints, or None once released.
         uv: (N, 2) float64 undistorted keypoint pixels, or None once released.
         point_ids: (N,) int64 observed map point per keypoint (-1: none), or None once released.
+        archive: its :class:`Landmarks` as they were at the release (None before).
     """
 
     def __init__(
@@ -56,6 +89,7 @@ class Keyframe:
         self.keypoints: Keypoints | None = keypoints
         self.uv: np.ndarray | None = uv
         self.point_ids: np.ndarray | None = point_ids
+        self.archive: Landmarks | None = None
 
     @property
     def T_cam_world(self) -> np.ndarray:
@@ -65,9 +99,10 @@ class Keyframe:
     def has_data(self) -> bool:
         return self.point_ids is not None
 
-    def release(self) -> None:
-        """Drop features and observations; only the pose stays."""
+    def release(self, archive: Landmarks) -> None:
+        """Drop features and observations; the pose and ``archive`` stay."""
         self.keypoints = self.uv = self.point_ids = None
+        self.archive = archive
 
 
 class Map:
@@ -88,12 +123,12 @@ class Map:
         self.visible = np.zeros(capacity, np.int32)
         self.found = np.zeros(capacity, np.int32)
         self.first_kf = np.zeros(capacity, np.int64)
+        self.forgotten = np.zeros(capacity, bool)  # orphaned by released keyframes, not culled
         self.generation = 0  # advanced by every write except the tracking counters
         self._size = 0  # ids below this have been handed out
         self._next_kf_id = first_keyframe_id
         self._graph = CovisibilityGraph()
         self._graph_generation = -1  # the generation the graph's weights were computed at
-        self.forgotten: list[np.ndarray] = []  # (P, 3) points orphaned by released keyframes
 
     # ---- points -------------------------------------------------------------------------
     @property
@@ -148,7 +183,7 @@ class Map:
         return ids
 
     def _grow(self, capacity: int) -> None:
-        for name in ("xyz", "desc", "alive", "n_obs", "visible", "found", "first_kf"):
+        for name in ("xyz", "desc", "alive", "n_obs", "visible", "found", "first_kf", "forgotten"):
             old = getattr(self, name)
             new = np.zeros((capacity, *old.shape[1:]), old.dtype)
             new[: len(old)] = old
@@ -177,6 +212,19 @@ class Map:
         hit[hit] = ~self.alive[out[hit]]
         out[hit] = -1
         return out
+
+    def revive(self, ids: np.ndarray, xyz: np.ndarray) -> None:
+        """Bring forgotten points back at ``xyz`` (P, 3): a relocalized frame sees them again.
+        They come back without observations; the keyframe that sees them adds its own."""
+        ids = np.asarray(ids, np.int64)
+        dead = ~self.alive[ids]
+        ids, xyz = ids[dead], np.asarray(xyz, np.float64)[dead]
+        self.xyz[ids] = xyz
+        self.alive[ids] = True
+        self.forgotten[ids] = False
+        self.n_obs[ids] = 0
+        self.visible[ids] = self.found[ids] = 1
+        self.generation += 1
 
     def remove_observations(self, kf: Keyframe, kp_index: np.ndarray) -> None:
         """Forget that ``kf`` sees the points at keypoints ``kp_index``; orphaned points die."""
@@ -221,6 +269,42 @@ class Map:
         for kf, kp_index in outliers:
             if len(kp_index):
                 self.remove_observations(kf, kp_index)
+
+    def landmarks(self, kf: Keyframe) -> Landmarks:
+        """What ``kf`` sees of the map: its living observations, or its archive once released."""
+        if not kf.has_data:
+            return kf.archive if kf.archive is not None else _no_landmarks()
+        index = np.flatnonzero(kf.point_ids >= 0)
+        ids = kf.point_ids[index]
+        keep = self.alive[ids]
+        index, ids = index[keep], ids[keep]
+        kps = kf.keypoints
+        p_cam = transform(kf.T_cam_world, self.xyz[ids])
+        return Landmarks(ids, kps.descriptors[index], kps.octaves[index], kf.uv[index], p_cam)
+
+    def correct(self, S_before: dict[int, np.ndarray], S_after: dict[int, np.ndarray]) -> None:
+        """Move keyframes from similarities ``S_before`` to ``S_after`` (keyframe id -> (4, 4)
+        ``[[s R, t], [0, 1]]``, world from camera), as a closed loop or a merge does.
+
+        A keyframe takes the rigid part of its new similarity; every point (forgotten ones
+        too) moves with its first keyframe, and the archived landmarks scale with their own
+        keyframe. Keyframes missing from the dicts, and their points, stay where they are.
+        """
+        by_id = {kf.id: kf for kf in self.keyframes}
+        moves = {k: S_after[k] @ sim3_inverse(S_before[k]) for k in S_after}
+        n = self._size
+        ref = self.first_kf[:n]
+        for k, M in moves.items():
+            rows = np.flatnonzero(ref == k)
+            self.xyz[rows] = transform(M, self.xyz[rows])
+            kf = by_id[k]
+            s, R, t = sim3_parts(S_after[k])
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, t
+            kf.T_world_cam = T
+            if kf.archive is not None:
+                kf.archive = kf.archive.scaled(s / sim3_parts(S_before[k])[0])
+        self.generation += 1
 
     def set_keyframe_pose(self, kf: Keyframe, T_world_cam: np.ndarray) -> None:
         """Move one keyframe (its points stay where they are)."""
@@ -281,13 +365,24 @@ class Map:
         for kf in self.keyframes[:-keep] if keep > 0 else self.keyframes:
             if not kf.has_data:
                 continue
+            archive = self.landmarks(kf)
             seen = kf.point_ids[kf.point_ids >= 0]
             self.remove_observations(kf, np.flatnonzero(kf.point_ids >= 0))
-            orphans = np.unique(seen[~self.alive[seen]])
-            if len(orphans):  # good points, only out of the local map: the results keep them
-                self.forgotten.append(self.xyz[orphans].copy())
-            kf.release()
+            orphans = seen[~self.alive[seen]]
+            self.forgotten[orphans] = True  # good points, only out of the local map: kept
+            kf.release(archive)
 
     def surviving_points(self) -> np.ndarray:
         """(N, 3) float64 the living points and those forgotten with old keyframes."""
-        return np.concatenate([self.xyz[self.point_ids()], *self.forgotten])
+        n = self._size
+        return self.xyz[np.flatnonzero(self.alive[:n] | self.forgotten[:n])].copy()
+
+
+def _no_landmarks() -> Landmarks:
+    return Landmarks(
+        np.zeros(0, np.int64),
+        np.zeros((0, 32), np.uint8),
+        np.zeros(0, np.int64),
+        np.zeros((0, 2)),
+        np.zeros((0, 3)),
+    )

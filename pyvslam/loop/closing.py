@@ -1,0 +1,258 @@
+"""Place recognition in a run: loop closing, map merging and relocalization against the map.
+
+Every keyframe of every map goes into one keyframe database (:mod:`pyvslam.place.database`)
+with its bag-of-words vector. Each new keyframe then asks it three questions, as ORB-SLAM3
+does in its loop-closing thread:
+
+1. *A loop?* A keyframe of the same map, far enough back to have drifted (at least
+   ``loop.min_keyframes_apart`` keyframes), that looks like this one, consistently over
+   consecutive keyframes (:func:`~pyvslam.place.database.check_consistency`).
+2. *A merge?* A keyframe of an earlier map (one given up after the camera was lost).
+3. Either way the candidate must agree geometrically: descriptor matches between the two
+   keyframes' landmarks give 3-D point pairs, a Sim(3) is found from them by RANSAC
+   (:func:`~pyvslam.loop.sim3.ransac_sim3_reprojection`, scale free: a monocular map has its
+   own), and the candidate's covisible landmarks, projected with that Sim(3), must find at
+   least ``loop.min_matches`` keypoints of the new keyframe.
+
+A lost frame asks a fourth (:meth:`PlaceRecognizer.relocalization_points`): which keyframes of
+the current map it resembles, whose landmarks the tracker then tries to pose it against.
+
+What a recognized place does to the map (the pose graph of a loop, the similarity of a merge)
+is the atlas's work (:mod:`pyvslam.atlas`); this module only finds places and measures them.
+Everything here is deterministic: the same keyframes give the same answers, bit for bit.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import VOConfig
+from ..frontend.matching import match_brute_force, search_by_projection
+from ..geometry import project, sim3_inverse, transform
+from ..mapping.map import Keyframe, Landmarks, Map
+from ..place.database import KeyframeDatabase, check_consistency, loop_candidates
+from ..place.database import relocalization_candidates as reloc_candidates
+from ..place.vocabulary import BowVector, Vocabulary, default_vocabulary
+from ..types import MapPoints
+from .sim3 import ransac_sim3_reprojection
+
+log = logging.getLogger(__name__)
+
+
+@cache
+def shipped_vocabulary() -> Vocabulary:
+    """The shipped vocabulary, loaded once per process (about 1.5 s)."""
+    return default_vocabulary()
+
+
+@dataclass(frozen=True)
+class PlaceMatch:
+    """A keyframe recognized from a new one, and how the two cameras are related.
+
+    Attributes:
+        query: the new keyframe; match: the keyframe it recognized (same map: a loop; an
+            earlier map: a merge).
+        S_match_query: (4, 4) similarity mapping the query camera's coordinates into the
+            match camera's (``p_match = s R p_query + t``, in the match's map units).
+        n_matches: descriptor matches between their landmarks; n_inliers: of them, those the
+            Sim(3) explains; n_projected: keypoints of the query found by the match's group.
+    """
+
+    query: Keyframe
+    match: Keyframe
+    S_match_query: np.ndarray
+    n_matches: int
+    n_inliers: int
+    n_projected: int
+
+    @property
+    def S_world_query(self) -> np.ndarray:
+        """(4, 4) where the query keyframe is, in the match's world (a similarity)."""
+        return self.match.T_world_cam @ self.S_match_query
+
+
+class PlaceRecognizer:
+    """The keyframe database of a run, and the loop / merge / relocalization queries on it.
+
+    Args:
+        K: (3, 3) intrinsics of the undistorted pixels.
+        config: the odometry's settings (``loop``, ``relocalization``, ``features``).
+        seed: the Sim(3) RANSAC's seed.
+        vocabulary: the bag-of-words vocabulary (default: the shipped one).
+    """
+
+    def __init__(
+        self, K: np.ndarray, config: VOConfig, seed: int = 0, vocabulary: Vocabulary | None = None
+    ) -> None:
+        self.K = K
+        self.config = config
+        self.seed = seed
+        self.vocabulary = vocabulary if vocabulary is not None else shipped_vocabulary()
+        self.db = KeyframeDatabase()
+        self._map_of: dict[int, Map] = {}  # keyframe id -> its map
+        self._keyframe: dict[int, Keyframe] = {}
+        self._groups: list = []  # consistency of loop candidates over consecutive keyframes
+        self._last_loop = -(10**9)  # id of the keyframe that closed the last loop
+        self._joined: list[set[int]] = []  # ids of maps merged into one world
+
+    def __len__(self) -> int:
+        return len(self.db)
+
+    def bow(self, descriptors: np.ndarray) -> BowVector:
+        """The bag-of-words vector of an image's descriptors."""
+        return self.vocabulary.transform(descriptors)[0]
+
+    def add(self, kf: Keyframe, the_map: Map) -> None:
+        """Index a new keyframe of ``the_map`` (its descriptors, while it still holds them)."""
+        self.db.add(kf.id, self.bow(kf.keypoints.descriptors))
+        self._map_of[kf.id] = the_map
+        self._keyframe[kf.id] = kf
+
+    def neighbours(self, kf_id: int) -> list[tuple[int, int]]:
+        """Covisible keyframes of ``kf_id`` in its own map, with their weights."""
+        the_map = self._map_of.get(kf_id)
+        if the_map is None:
+            return []
+        graph = the_map.covisibility()
+        return [(k, graph.weight(kf_id, k)) for k in graph.neighbours(kf_id)]
+
+    # ---- loops and merges ---------------------------------------------------------------
+    def detect(self, kf: Keyframe, the_map: Map) -> PlaceMatch | None:
+        """A loop in ``the_map`` or a merge with an earlier map, seen from its new keyframe
+        ``kf`` (already :meth:`add`-ed), or None."""
+        cfg = self.config.loop
+        bow = self.db.bow(kf.id)
+        candidates = loop_candidates(self.db, kf.id, bow, self.neighbours)
+        far = [k for k, _ in candidates if self._eligible(k, kf, the_map)]
+        self._groups, accepted = check_consistency(
+            self._groups, far, self.neighbours, cfg.consistency
+        )
+        for k in accepted:
+            match = self.measure(kf, self._keyframe[k])
+            if match is not None:
+                if self._map_of[k] is the_map:
+                    self._last_loop = kf.id
+                self._groups = []
+                return match
+        return None
+
+    def joined(self, a: Map, b: Map) -> None:
+        """Maps ``a`` and ``b`` were merged: one no longer recognizes the other's places as
+        a merge."""
+        group = {id(a), id(b)}
+        for g in [g for g in self._joined if g & group]:
+            group |= g
+            self._joined.remove(g)
+        self._joined.append(group)
+
+    def _eligible(self, k: int, kf: Keyframe, the_map: Map) -> bool:
+        cfg = self.config.loop
+        other = self._map_of[k]
+        if other is not the_map:
+            same_world = any(id(other) in g and id(the_map) in g for g in self._joined)
+            return cfg.merge and not same_world
+        return (
+            k <= kf.id - cfg.min_keyframes_apart
+            and kf.id - self._last_loop >= cfg.min_keyframes_apart
+        )
+
+    def measure(self, query: Keyframe, match: Keyframe) -> PlaceMatch | None:
+        """The Sim(3) between two keyframes from their landmarks, checked by projecting the
+        match's covisible landmarks into the query; None when they do not agree."""
+        cfg = self.config.loop
+        a = self._map_of[query.id].landmarks(query)
+        b = self._map_of[match.id].landmarks(match)
+        pairs = match_brute_force(a.descriptors, b.descriptors, cfg.ratio, cfg.max_hamming)
+        if len(pairs) < cfg.min_inliers:
+            return None
+        scale = self.config.features.scale_factor
+        ia, ib = pairs[:, 0], pairs[:, 1]
+        est = ransac_sim3_reprojection(
+            b.p_cam[ib],
+            a.p_cam[ia],
+            np.eye(4),
+            np.eye(4),
+            self.K,
+            self.K,
+            uv1=b.uv[ib],
+            uv2=a.uv[ia],
+            sigma2_1=scale ** (2.0 * b.octaves[ib]),
+            sigma2_2=scale ** (2.0 * a.octaves[ia]),
+            min_inliers=cfg.min_inliers,
+            seed=self.seed,
+        )
+        if est is None:
+            return None
+        S = est.matrix
+        found = self._projected_matches(query, match, match.T_world_cam @ S)
+        log.debug(
+            "place %d -> %d: %d matches, %d Sim(3) inliers (scale %.3f), %d by projection",
+            query.id,
+            match.id,
+            len(pairs),
+            est.n_inliers,
+            est.scale,
+            found,
+        )
+        if found < cfg.min_matches:
+            return None
+        return PlaceMatch(query, match, S, len(pairs), est.n_inliers, found)
+
+    def _projected_matches(self, query: Keyframe, match: Keyframe, S_world_query) -> int:
+        """Keypoints of ``query`` matched by the landmarks of ``match`` and its neighbours,
+        projected with the query's pose ``S_world_query`` (4, 4) in the match's world."""
+        points = self.group_points(match)
+        p_cam = transform(sim3_inverse(S_world_query), points.xyz)
+        ahead = p_cam[:, 2] > 0
+        uv, _ = project(self.K, p_cam[ahead])
+        cfg = self.config.loop
+        pairs = search_by_projection(
+            uv,
+            points.descriptors[ahead],
+            cfg.search_radius_px,
+            query.uv,
+            query.keypoints.descriptors,
+            cfg.max_hamming,
+            self.config.tracking.ratio,
+            cKDTree(query.uv),
+        )
+        return len(pairs)
+
+    def group_points(self, kf: Keyframe, n_neighbours: int = 5) -> MapPoints:
+        """The landmarks of ``kf`` and its strongest covisible neighbours, in world
+        coordinates (each point once, as its first seer placed it)."""
+        ids = [kf.id] + [k for k, _ in self.neighbours(kf.id)[:n_neighbours]]
+        the_map = self._map_of[kf.id]
+        rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for k in ids:
+            other = self._keyframe[k]
+            marks: Landmarks = the_map.landmarks(other)
+            xyz = transform(other.T_world_cam, marks.p_cam)
+            for pid, x, d in zip(marks.point_ids.tolist(), xyz, marks.descriptors, strict=True):
+                rows.setdefault(pid, (x, d))
+        if not rows:
+            return MapPoints(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 32), np.uint8))
+        order = sorted(rows)
+        return MapPoints(
+            np.array(order, np.int64),
+            np.stack([rows[p][0] for p in order]),
+            np.stack([rows[p][1] for p in order]),
+        )
+
+    # ---- relocalization -----------------------------------------------------------------
+    def relocalization_points(self, descriptors: np.ndarray, the_map: Map) -> list[MapPoints]:
+        """For a lost frame: the landmarks (world coordinates) around each keyframe of
+        ``the_map`` that its descriptors resemble, best first, at most
+        ``relocalization.candidates`` groups."""
+        bow = self.bow(descriptors)
+        ranked = reloc_candidates(self.db, bow, self.neighbours)
+        mine = [k for k, _ in ranked if self._map_of.get(k) is the_map]
+        return [
+            self.group_points(self._keyframe[k])
+            for k in mine[: self.config.relocalization.candidates]
+        ]
