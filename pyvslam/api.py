@@ -200,13 +200,15 @@ def map_segments(
     """The trajectory cut where each new map begins, with each piece's (first, last) frame.
 
     A break at frame ``k`` (``VisualOdometry.breaks``) lets the old map go: every pose from
-    frame ``k``'s timestamp on belongs to a later map. Frame indices come from the per-frame
-    ``records`` (``index``, ``timestamp``).
+    frame ``k``'s timestamp on belongs to a later map, unless the later map was merged into
+    the earlier one (the break holds ``merged_at``), which makes them one trajectory. Frame
+    indices come from the per-frame ``records`` (``index``, ``timestamp``).
     """
     from .evaluation import split_at_times
 
     time_of = {int(rec["index"]): float(rec["timestamp"]) for rec in records}
-    starts = [time_of[int(b["frame"])] for b in breaks if int(b["frame"]) in time_of]
+    cuts = [b for b in breaks if "merged_at" not in b and int(b["frame"]) in time_of]
+    starts = [time_of[int(b["frame"])] for b in cuts]
     pieces = split_at_times(traj, starts)
     index_of = {float(rec["timestamp"]): int(rec["index"]) for rec in records}
     frames = [

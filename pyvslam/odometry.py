@@ -266,9 +266,8 @@ class VisualOdometry:
         cfg = self.config
         local = the_map.local_point_ids(cfg.mapping.local_keyframes, also=self._last_ids)
         T_pred, points = self.motion.predict(self._lost), the_map.points(local)
-        res = self._tracker.track(
-            points, uv, kps.descriptors, kps.octaves, T_pred, self.motion.previous
-        )
+        previous, lost = self.motion.previous, self._lost > 0
+        res = self._tracker.track(points, uv, kps.descriptors, kps.octaves, T_pred, previous, lost)
         the_map.count_tracking(res.visible_ids, res.found_ids)
         if res.T_cam_world is None:
             recent = the_map.local_point_ids(cfg.tracking.relocalize_keyframes)

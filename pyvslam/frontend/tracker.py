@@ -32,10 +32,11 @@ ENOUGH_MATCHES = 2
 # Lowe's ratio of the PnP fallback's brute-force matches: stricter than tracking.ratio, since
 # no predicted position narrows the candidates there.
 PNP_MATCH_RATIO = 0.75
-# The first refinement may keep this share of min_inliers and still go on: its pose, good
-# though built on few points, lets the tight second search find the ones the wide first missed
-# (after a blackout, most of the map is a little off its prediction).
-FIRST_PASS_SHARE = 0.5
+# After frames without a pose (a blackout), the first refinement may keep this share of
+# min_inliers and still go on: its pose, good though built on few points, lets the tight
+# second search find the ones the wide first missed (a prediction carried over several frames
+# is rougher). Tracking frame to frame keeps the full bar, or a wrong prediction could pass.
+FIRST_PASS_SHARE_AFTER_LOSS = 0.5
 
 
 def _no_ids() -> np.ndarray:
@@ -98,6 +99,7 @@ class Tracker:
         octaves: np.ndarray,
         T_pred: np.ndarray | None,
         previous: PreviousFrame | None = None,
+        after_loss: bool = False,
     ) -> TrackResult:
         """Pose of a frame whose keypoints are ``uv`` (N, 2) undistorted, ``desc`` (N, 32).
 
@@ -107,6 +109,7 @@ class Tracker:
             T_pred: (4, 4) predicted T_cam_world (motion model), or None to use PnP only.
             previous: the frame before, for a second prediction from the rotation between
                 the two frames when the first finds few points (``rotation_prediction``).
+            after_loss: ``T_pred`` was carried over frames that had no pose.
         """
         cfg = self.config
         n = len(uv)
@@ -121,7 +124,8 @@ class Tracker:
         if T is None:
             return TrackResult(None, none.point_ids, n_matches, 0, True)
         T, inl = self._refine(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]])
-        if inl.sum() < FIRST_PASS_SHARE * cfg.min_inliers:
+        share = FIRST_PASS_SHARE_AFTER_LOSS if after_loss else 1.0
+        if inl.sum() < share * cfg.min_inliers:
             return TrackResult(None, none.point_ids, n_matches, int(inl.sum()), used_pnp)
         # Second pass with the refined pose: a tight radius finds the points the first missed.
         pairs = self._search(T, xyz, pdesc, uv, desc, tree, cfg.refine_radius_px)

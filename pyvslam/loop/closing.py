@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 from ..config import VOConfig
 from ..frontend.matching import match_brute_force, search_by_projection
 from ..geometry import project, sim3_inverse, transform
-from ..mapping.map import Keyframe, Landmarks, Map
+from ..mapping.map import Keyframe, Landmarks, Map, landmarks
 from ..place.database import KeyframeDatabase, check_consistency, loop_candidates
 from ..place.database import relocalization_candidates as reloc_candidates
 from ..place.vocabulary import BowVector, Vocabulary, default_vocabulary
@@ -165,8 +165,8 @@ class PlaceRecognizer:
         """The Sim(3) between two keyframes from their landmarks, checked by projecting the
         match's covisible landmarks into the query; None when they do not agree."""
         cfg = self.config.loop
-        a = self._map_of[query.id].landmarks(query)
-        b = self._map_of[match.id].landmarks(match)
+        a = landmarks(self._map_of[query.id], query)
+        b = landmarks(self._map_of[match.id], match)
         pairs = match_brute_force(a.descriptors, b.descriptors, cfg.ratio, cfg.max_hamming)
         if len(pairs) < cfg.min_inliers:
             return None
@@ -231,7 +231,7 @@ class PlaceRecognizer:
         rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for k in ids:
             other = self._keyframe[k]
-            marks: Landmarks = the_map.landmarks(other)
+            marks: Landmarks = landmarks(the_map, other)
             xyz = transform(other.T_world_cam, marks.p_cam)
             for pid, x, d in zip(marks.point_ids.tolist(), xyz, marks.descriptors, strict=True):
                 rows.setdefault(pid, (x, d))

@@ -218,11 +218,9 @@ class Map:
         They come back without observations; the keyframe that sees them adds its own."""
         ids = np.asarray(ids, np.int64)
         dead = ~self.alive[ids]
-        ids, xyz = ids[dead], np.asarray(xyz, np.float64)[dead]
-        self.xyz[ids] = xyz
-        self.alive[ids] = True
-        self.forgotten[ids] = False
-        self.n_obs[ids] = 0
+        ids = ids[dead]
+        self.xyz[ids] = np.asarray(xyz, np.float64)[dead]
+        self.alive[ids], self.forgotten[ids], self.n_obs[ids] = True, False, 0
         self.visible[ids] = self.found[ids] = 1
         self.generation += 1
 
@@ -235,7 +233,7 @@ class Map:
         self.generation += 1
         self.remove_points(pids[self.n_obs[pids] <= 0])
 
-    # ---- bundle adjustment results ------------------------------------------------------
+    # ---- bundle adjustment, loop and merge results ---------------------------------------
     def apply_adjustment(
         self,
         generation: int,
@@ -252,7 +250,6 @@ class Map:
             poses: keyframe id -> new (4, 4) T_world_cam.
             point_ids, xyz: (P,) ids and (P, 3) new positions.
             outliers: (keyframe, keypoint indices) whose observations are removed.
-
         Raises:
             MapError: the map changed after the snapshot.
         """
@@ -270,18 +267,6 @@ class Map:
             if len(kp_index):
                 self.remove_observations(kf, kp_index)
 
-    def landmarks(self, kf: Keyframe) -> Landmarks:
-        """What ``kf`` sees of the map: its living observations, or its archive once released."""
-        if not kf.has_data:
-            return kf.archive if kf.archive is not None else _no_landmarks()
-        index = np.flatnonzero(kf.point_ids >= 0)
-        ids = kf.point_ids[index]
-        keep = self.alive[ids]
-        index, ids = index[keep], ids[keep]
-        kps = kf.keypoints
-        p_cam = transform(kf.T_cam_world, self.xyz[ids])
-        return Landmarks(ids, kps.descriptors[index], kps.octaves[index], kf.uv[index], p_cam)
-
     def correct(self, S_before: dict[int, np.ndarray], S_after: dict[int, np.ndarray]) -> None:
         """Move keyframes from similarities ``S_before`` to ``S_after`` (keyframe id -> (4, 4)
         ``[[s R, t], [0, 1]]``, world from camera), as a closed loop or a merge does.
@@ -290,20 +275,15 @@ class Map:
         too) moves with its first keyframe, and the archived landmarks scale with their own
         keyframe. Keyframes missing from the dicts, and their points, stay where they are.
         """
-        by_id = {kf.id: kf for kf in self.keyframes}
-        moves = {k: S_after[k] @ sim3_inverse(S_before[k]) for k in S_after}
-        n = self._size
-        ref = self.first_kf[:n]
-        for k, M in moves.items():
-            rows = np.flatnonzero(ref == k)
-            self.xyz[rows] = transform(M, self.xyz[rows])
-            kf = by_id[k]
-            s, R, t = sim3_parts(S_after[k])
-            T = np.eye(4)
-            T[:3, :3], T[:3, 3] = R, t
-            kf.T_world_cam = T
+        ref = self.first_kf[: self._size]
+        for kf in [kf for kf in self.keyframes if kf.id in S_after]:
+            before, after = S_before[kf.id], S_after[kf.id]
+            rows = np.flatnonzero(ref == kf.id)
+            self.xyz[rows] = transform(after @ sim3_inverse(before), self.xyz[rows])
+            s, R, t = sim3_parts(after)
+            kf.T_world_cam = _rigid(R, t)
             if kf.archive is not None:
-                kf.archive = kf.archive.scaled(s / sim3_parts(S_before[k])[0])
+                kf.archive = kf.archive.scaled(s / sim3_parts(before)[0])
         self.generation += 1
 
     def set_keyframe_pose(self, kf: Keyframe, T_world_cam: np.ndarray) -> None:
@@ -342,8 +322,7 @@ class Map:
 
     def recent_keyframes(self, n: int) -> list[Keyframe]:
         """The last ``n`` keyframes that still hold data, oldest first."""
-        out = [kf for kf in self.keyframes[-n:] if kf.has_data]
-        return out
+        return [kf for kf in self.keyframes[-n:] if kf.has_data]
 
     def local_point_ids(self, n_keyframes: int, also: np.ndarray | None = None) -> np.ndarray:
         """(P,) ids of living points seen by the last ``n_keyframes`` keyframes, ascending.
@@ -365,7 +344,7 @@ class Map:
         for kf in self.keyframes[:-keep] if keep > 0 else self.keyframes:
             if not kf.has_data:
                 continue
-            archive = self.landmarks(kf)
+            archive = landmarks(self, kf)
             seen = kf.point_ids[kf.point_ids >= 0]
             self.remove_observations(kf, np.flatnonzero(kf.point_ids >= 0))
             orphans = seen[~self.alive[seen]]
@@ -376,6 +355,25 @@ class Map:
         """(N, 3) float64 the living points and those forgotten with old keyframes."""
         n = self._size
         return self.xyz[np.flatnonzero(self.alive[:n] | self.forgotten[:n])].copy()
+
+
+def landmarks(the_map: Map, kf: Keyframe) -> Landmarks:
+    """What ``kf`` sees of ``the_map``: its living observations, or its archive once released."""
+    if not kf.has_data:
+        return kf.archive if kf.archive is not None else _no_landmarks()
+    index = np.flatnonzero(kf.point_ids >= 0)
+    ids = kf.point_ids[index]
+    keep = the_map.alive[ids]
+    index, ids = index[keep], ids[keep]
+    kps = kf.keypoints
+    p_cam = transform(kf.T_cam_world, the_map.xyz[ids])
+    return Landmarks(ids, kps.descriptors[index], kps.octaves[index], kf.uv[index], p_cam)
+
+
+def _rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
 
 
 def _no_landmarks() -> Landmarks:
