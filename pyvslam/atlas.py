@@ -108,11 +108,14 @@ class Atlas:
     Args:
         K: (3, 3) intrinsics of the undistorted pixels.
         config: the odometry's settings (``loop``, ``relocalization``).
-        seed: the Sim(3) RANSAC's seed.
+        size: (width, height) of the images in pixels.
+        seed: the seed of the Sim(3) RANSAC and the PnP.
     """
 
-    def __init__(self, K: np.ndarray, config: VOConfig, seed: int = 0) -> None:
-        self.K, self.config, self.seed = K, config, seed
+    def __init__(
+        self, K: np.ndarray, config: VOConfig, size: tuple[int, int], seed: int = 0
+    ) -> None:
+        self.K, self.config, self.size, self.seed = K, config, size, seed
         self.maps: list[Map] = []
         self.poses = PoseRecord()
         self.breaks: list[dict] = []  # {"frame", "reason"} per map given up (+ "merged_at")
@@ -128,7 +131,7 @@ class Atlas:
         if not (cfg.loop.enabled or cfg.relocalization.enabled):
             return False
         if self.places is None:
-            self.places = PlaceRecognizer(self.K, cfg, self.seed)
+            self.places = PlaceRecognizer(self.K, cfg, self.size, self.seed)
         self.places.add(kf, the_map)
         return True
 

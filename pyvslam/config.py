@@ -206,9 +206,8 @@ class LoopConfig:
     ratio: float = num(0.75, 0.0, 1.0, lo_open=True)
     # landmark matches the Sim(3) must explain
     min_inliers: int = num(20, 3, COUNT)
-    # keypoints of the new keyframe the recognized group must find, projected by the Sim(3)
+    # points of the recognized keyframe's group the new keyframe must be tracked against
     min_matches: int = num(40, 1, COUNT)
-    search_radius_px: float = num(10.0, 0.0, PIXELS, lo_open=True)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -126,7 +126,7 @@ class VisualOdometry:
         self.mapper = LocalMapper(self.K, self.config, _helper_for(self.config))
         self._starter = MapInitializer(self.K, self.config, seed)
         self.map: Map | None = None
-        self.atlas = Atlas(self.K, self.config, seed)  # every map; its breaks, loops, merges
+        self.atlas = Atlas(self.K, self.config, size, seed)  # every map; its breaks, loops, merges
         self.breaks, self.loops, self.merges = (
             self.atlas.breaks,
             self.atlas.loops,

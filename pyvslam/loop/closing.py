@@ -11,8 +11,13 @@ does in its loop-closing thread:
 3. Either way the candidate must agree geometrically: descriptor matches between the two
    keyframes' landmarks give 3-D point pairs, a Sim(3) is found from them by RANSAC
    (:func:`~pyvslam.loop.sim3.ransac_sim3_reprojection`, scale free: a monocular map has its
-   own), and the candidate's covisible landmarks, projected with that Sim(3), must find at
-   least ``loop.min_matches`` keypoints of the new keyframe.
+   own). The new keyframe is then tracked against the landmarks of the candidate and its
+   covisible keyframes from where that Sim(3) puts it (projection search, pose refinement; PnP
+   when the search finds too few), and must find at least ``loop.min_matches`` of them. The
+   Sim(3) of the loop takes its rotation and translation from that tracked pose and its scale
+   from the depths of the matched points in both maps: a driving camera sees mostly distant
+   points, whose 3-D positions fix the Sim(3)'s translation along the view poorly, while their
+   pixels fix the tracked pose well.
 
 A lost frame asks a fourth (:meth:`PlaceRecognizer.relocalization_points`): which keyframes of
 the current map it resembles, whose landmarks the tracker then tries to pose it against.
@@ -29,11 +34,11 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..config import VOConfig
-from ..frontend.matching import match_brute_force, search_by_projection
-from ..geometry import project, sim3_inverse, transform
+from ..frontend.matching import match_brute_force
+from ..frontend.tracker import Tracker
+from ..geometry import invert, sim3_inverse, sim3_matrix, transform
 from ..mapping.map import Keyframe, Landmarks, Map, landmarks
 from ..place.database import KeyframeDatabase, check_consistency, loop_candidates
 from ..place.database import relocalization_candidates as reloc_candidates
@@ -60,7 +65,8 @@ class PlaceMatch:
         S_match_query: (4, 4) similarity mapping the query camera's coordinates into the
             match camera's (``p_match = s R p_query + t``, in the match's map units).
         n_matches: descriptor matches between their landmarks; n_inliers: of them, those the
-            Sim(3) explains; n_projected: keypoints of the query found by the match's group.
+            Sim(3) explains; n_projected: keypoints of the query tracked against the match's
+            group (inliers of the pose refinement).
     """
 
     query: Keyframe
@@ -82,14 +88,21 @@ class PlaceRecognizer:
     Args:
         K: (3, 3) intrinsics of the undistorted pixels.
         config: the odometry's settings (``loop``, ``relocalization``, ``features``).
-        seed: the Sim(3) RANSAC's seed.
+        size: (width, height) of the images in pixels.
+        seed: the seed of the Sim(3) RANSAC and of the PnP.
         vocabulary: the bag-of-words vocabulary (default: the shipped one).
     """
 
     def __init__(
-        self, K: np.ndarray, config: VOConfig, seed: int = 0, vocabulary: Vocabulary | None = None
+        self,
+        K: np.ndarray,
+        config: VOConfig,
+        size: tuple[int, int],
+        seed: int = 0,
+        vocabulary: Vocabulary | None = None,
     ) -> None:
         self.K = K
+        self._tracker = Tracker(config.tracking, K, size, config.features.scale_factor, seed)
         self.config = config
         self.seed = seed
         self.vocabulary = vocabulary if vocabulary is not None else shipped_vocabulary()
@@ -188,10 +201,13 @@ class PlaceRecognizer:
         )
         if est is None:
             return None
-        S = est.matrix
-        found = self._projected_matches(query, match, match.T_world_cam @ S)
+        tracked = self._track_query(query, match, match.T_world_cam @ est.matrix)
+        if tracked is None:
+            return None
+        S_world_query, found = tracked
+        S = sim3_inverse(match.T_world_cam) @ S_world_query
         log.debug(
-            "place %d -> %d: %d matches, %d Sim(3) inliers (scale %.3f), %d by projection",
+            "place %d -> %d: %d matches, %d Sim(3) inliers (scale %.3f), %d tracked",
             query.id,
             match.id,
             len(pairs),
@@ -199,29 +215,35 @@ class PlaceRecognizer:
             est.scale,
             found,
         )
-        if found < cfg.min_matches:
-            return None
         return PlaceMatch(query, match, S, len(pairs), est.n_inliers, found)
 
-    def _projected_matches(self, query: Keyframe, match: Keyframe, S_world_query) -> int:
-        """Keypoints of ``query`` matched by the landmarks of ``match`` and its neighbours,
-        projected with the query's pose ``S_world_query`` (4, 4) in the match's world."""
+    def _track_query(
+        self, query: Keyframe, match: Keyframe, S_guess: np.ndarray
+    ) -> tuple[np.ndarray, int] | None:
+        """The query keyframe tracked against the match's group from ``S_guess`` (its pose in
+        the match's world by the Sim(3)): (its similarity S_world_query, points found), or
+        None when fewer than ``loop.min_matches`` are found."""
         points = self.group_points(match)
-        p_cam = transform(sim3_inverse(S_world_query), points.xyz)
-        ahead = p_cam[:, 2] > 0
-        uv, _ = project(self.K, p_cam[ahead])
-        cfg = self.config.loop
-        pairs = search_by_projection(
-            uv,
-            points.descriptors[ahead],
-            cfg.search_radius_px,
-            query.uv,
-            query.keypoints.descriptors,
-            cfg.max_hamming,
-            self.config.tracking.ratio,
-            cKDTree(query.uv),
-        )
-        return len(pairs)
+        s_guess = float(np.cbrt(np.linalg.det(S_guess[:3, :3])))
+        T_guess = np.array(S_guess)
+        T_guess[:3, :3] /= s_guess
+        kps = query.keypoints
+        res = self._tracker.track(points, query.uv, kps.descriptors, kps.octaves, invert(T_guess))
+        if res.T_cam_world is None or res.n_inliers < self.config.loop.min_matches:
+            return None
+        # the scale: depths of the points both maps hold, old map's over the current map's
+        kp = np.flatnonzero((res.point_ids >= 0) & (query.point_ids >= 0))
+        the_map = self._map_of[query.id]
+        own = the_map.xyz[query.point_ids[kp]]
+        old = points.xyz[np.searchsorted(points.ids, res.point_ids[kp])]
+        own_depth = transform(query.T_cam_world, own)[:, 2]
+        old_depth = transform(res.T_cam_world, old)[:, 2]
+        ok = (own_depth > 0) & (old_depth > 0)
+        if ok.sum() < self.config.loop.min_inliers:
+            return None
+        scale = float(np.median(old_depth[ok] / own_depth[ok]))
+        T_wq = invert(res.T_cam_world)
+        return sim3_matrix(scale, T_wq[:3, :3], T_wq[:3, 3]), res.n_inliers
 
     def group_points(self, kf: Keyframe, n_neighbours: int = 5) -> MapPoints:
         """The landmarks of ``kf`` and its strongest covisible neighbours, in world
