@@ -42,11 +42,17 @@ class RunResult:
         trajectory: every posed frame (final estimates).
         keyframes: keyframe poses.
         frames: per-frame records (dicts as written to run.json).
-        counts: frames per tracking state, plus relocalizations/reinitializations.
+        counts: frames per tracking state, plus relocalizations, reinitializations, loops
+            and merges.
         ate: the evaluation (``pyvslam.evaluation.AteResult``) or None without ground truth.
         out_dir: the results folder, or None when nothing was written.
         partial: True when the run stopped before the last frame.
         seconds: wall-clock seconds spent processing frames.
+        breaks: each map given up (``frame``, ``reason``; ``merged_at`` once joined again).
+        losses: each loss of the camera (first ``frame``, ``frames`` lost, how it ``ended``,
+            ``at`` which frame).
+        loops, merges: each loop closed and each map merged (frame, keyframes, inliers, the
+            Sim(3)'s scale), as ``run.json`` lists them.
     """
 
     sequence: str
@@ -60,6 +66,9 @@ class RunResult:
     partial: bool = False
     seconds: float = 0.0
     breaks: list[dict[str, Any]] = field(default_factory=list)
+    losses: list[dict[str, Any]] = field(default_factory=list)
+    loops: list[dict[str, Any]] = field(default_factory=list)
+    merges: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def fps(self) -> float:
@@ -100,6 +109,10 @@ class RunResult:
         )
         if self.counts.get("reinitializations"):
             text += f", {self.counts['reinitializations']} reinitializations"
+        for what in ("loops", "merges"):
+            n = len(getattr(self, what))
+            if n:
+                text += f", {n} {what[:-1] if n == 1 else what}"
         if self.ate is not None:
             n_seg = max(len(self.ate.segments), 1)
             text += f", ATE RMSE {self.ate.rmse:.3f} m ({self.ate.align}-aligned"
@@ -416,7 +429,7 @@ class _RunState:
         for rec in self.records:
             out[rec["state"]] += 1
         vo_counts = getattr(self.vo, "counts", {}) or {}
-        for key in ("relocalizations", "reinitializations"):
+        for key in ("relocalizations", "reinitializations", "loops", "merges"):
             out[key] = int(vo_counts.get(key, 0))
         return out
 
@@ -441,6 +454,9 @@ class _RunState:
             partial=partial,
             seconds=self.seconds,
             breaks=list(getattr(self.vo, "breaks", [])),
+            losses=list(getattr(self.vo, "losses", [])),
+            loops=list(getattr(self.vo, "loops", [])),
+            merges=list(getattr(self.vo, "merges", [])),
         )
         if self.folder is not None:
             self.write(partial=partial, with_eval=True)

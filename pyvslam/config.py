@@ -120,7 +120,8 @@ class TrackingConfig:
     refine_rounds: int = num(4, 1, 100)
     # Gauss-Newton steps per round (most converge in 3-5)
     refine_iterations: int = num(10, 1, 1000)
-    # relocalization attempts before starting a new map
+    # frames tried and not posed before a new map is started (a frame too dark or blank to
+    # give keypoints is no try: a blackout does not use them up)
     lost_frames_before_reinit: int = num(5, 0, COUNT)
     relocalize_keyframes: int = num(5, 1, 1000)
     # When the motion model's search finds fewer than 2 * min_inliers points, match the frame

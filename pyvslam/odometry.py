@@ -139,7 +139,8 @@ class VisualOdometry:
         self.motion = MotionModel()
         self._last_ids = np.zeros(0, np.int64)  # the points the last frame tracked
         self._ref_kf: Keyframe | None = None
-        self._frames_since_kf, self._lost = 0, 0  # frames since the last keyframe; lost
+        # frames since the last keyframe; frames lost, and of them those tried and not posed
+        self._frames_since_kf, self._lost, self._tries = 0, 0, 0
 
     def _record_detail(self, prep: PreparedFrame, is_keyframe: bool) -> KeypointDetail | None:
         if not self.record_keypoints:
@@ -211,7 +212,7 @@ class VisualOdometry:
             self._poses.add_keyframe(kf)
             self.atlas.index(kf, new.map)
         self.motion.start(kf2.T_cam_world, velocity_of(new))
-        self._ref_kf, self._frames_since_kf, self._lost = kf2, 0, 0
+        self._ref_kf, self._frames_since_kf, self._lost, self._tries = kf2, 0, 0, 0
         state = TrackState.OK if not self.breaks else TrackState.REINITIALIZED
         return _Outcome(state, kf2.T_world_cam.copy(), new.n_matches, new.n_inliers, True)
 
@@ -235,7 +236,7 @@ class VisualOdometry:
             self.atlas.end_loss(frame.index, "relocalized", self._lost)
         # a PnP fallback's motion too: the latest motion is the best prediction (ORB-SLAM)
         self.motion.tracked(T_cw, PreviousFrame(uv, kps.descriptors, T_cw), not self._lost)
-        self._last_ids, self._lost = res.point_ids, 0
+        self._last_ids, self._lost, self._tries = res.point_ids, 0, 0
         self._frames_since_kf += 1
         t0 = time.perf_counter()
         min_obs = self.config.mapping.keyframe_ref_min_obs if len(the_map.keyframes) > 2 else 2
@@ -306,14 +307,14 @@ class VisualOdometry:
         self.close()
 
     def _on_lost(self, frame: Frame, kps: Keypoints, uv: np.ndarray, res: TrackResult) -> _Outcome:
-        self._lost += 1
-        if self._lost > self.config.tracking.lost_frames_before_reinit:
+        self._lost, self._tries = self._lost + 1, self._tries + 1  # a black frame is no try
+        if self._tries > self.config.tracking.lost_frames_before_reinit:
             self.counts["reinitializations"] += 1
             self.atlas.start_over(frame.index, self._lost - 1)
             self._apply_last_window()  # the old map's last window, before the map is let go
             self._starter.anchor = invert(self.motion.T_cw_last)
             self._starter.reset()
-            self.map, self._lost = None, 0
+            self.map, self._lost, self._tries = None, 0, 0
             self._initialize(frame, kps, uv)
         return _Outcome(TrackState.LOST, None, res.n_matches, res.n_inliers)
 

@@ -1,0 +1,107 @@
+"""What place recognition writes: landmarks kept at release, revived points, a loop's and a
+merge's corrections of keyframes, points and the frames tracked from them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pyvslam.atlas import PoseRecord
+from pyvslam.geometry import invert, sim3_matrix, transform
+from pyvslam.mapping.map import Map, landmarks
+from pyvslam.types import Keypoints
+
+
+def _kps(n: int, seed: int = 0) -> Keypoints:
+    rng = np.random.default_rng(seed)
+    return Keypoints(
+        rng.uniform(0, 600, (n, 2)).astype(np.float32),
+        np.full(n, 31, np.float32),
+        rng.integers(0, 3, n).astype(np.int32),
+        np.zeros(n, np.float32),
+        np.ones(n, np.float32),
+        rng.integers(0, 256, (n, 32), dtype=np.uint8),
+    )
+
+
+def _pose(x: float, yaw_deg: float = 0.0) -> np.ndarray:
+    a = np.radians(yaw_deg)
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+    T[0, 3] = x
+    return T
+
+
+def _map_with_points(n_kf: int = 4, n: int = 6) -> tuple[Map, np.ndarray]:
+    """Keyframes 0..n_kf-1 along x; keyframe k alone sees its own n points (first_kf = k)."""
+    m = Map()
+    ids_per_kf = []
+    for k in range(n_kf):
+        T = _pose(float(k))
+        xyz = transform(T, np.c_[np.linspace(-1, 1, n), np.zeros(n), np.full(n, 5.0)])
+        ids = m.add_points(xyz, np.zeros((n, 32), np.uint8), k, n_obs=0)
+        kps = _kps(n, k)
+        m.add_keyframe(k, float(k), T, kps, kps.points_xy.astype(np.float64), ids)
+        ids_per_kf.append(ids)
+    return m, np.array(ids_per_kf)
+
+
+def test_a_released_keyframe_keeps_its_landmarks_in_its_own_frame():
+    m, ids = _map_with_points()
+    before = landmarks(m, m.keyframes[0])
+    m.release_old_keyframes(keep=3)
+    kf = m.keyframes[0]
+    assert not kf.has_data and not m.alive[ids[0]].any()  # its points were its own: orphaned
+    after = landmarks(m, kf)
+    np.testing.assert_array_equal(after.point_ids, ids[0])
+    np.testing.assert_array_equal(after.p_cam, before.p_cam)
+    np.testing.assert_allclose(after.p_cam[:, 2], 5.0)  # 5 m ahead of the keyframe
+    assert m.forgotten[ids[0]].all()  # and the results still hold them
+    assert len(m.surviving_points()) == ids.size
+
+
+def test_revived_points_are_alive_at_their_new_place_and_not_counted_twice():
+    m, ids = _map_with_points()
+    m.release_old_keyframes(keep=3)
+    g = m.generation
+    m.revive(ids[0][:2], np.ones((2, 3)))
+    assert m.alive[ids[0][:2]].all() and not m.alive[ids[0][2:]].any()
+    np.testing.assert_array_equal(m.xyz[ids[0][:2]], np.ones((2, 3)))
+    assert m.generation > g
+    assert len(m.surviving_points()) == ids.size  # alive or forgotten, each point once
+
+
+def test_a_correction_moves_keyframes_points_and_scales_archives():
+    m, ids = _map_with_points()
+    m.release_old_keyframes(keep=3)
+    S = sim3_matrix(2.0, _pose(0.0, 30.0)[:3, :3], np.array([1.0, 2.0, 3.0]))
+    before = {kf.id: kf.T_world_cam.copy() for kf in m.keyframes}
+    after = {k: S @ T for k, T in before.items() if k != 3}  # keyframe 3 stays
+    xyz0 = m.xyz[: ids.size].copy()
+    m.correct(before, after)
+    for kf in m.keyframes[:3]:
+        np.testing.assert_allclose(kf.T_world_cam[:3, 3], transform(S, before[kf.id][None, :3, 3])[0])
+        R = kf.T_world_cam[:3, :3]
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)  # rigid again
+    np.testing.assert_array_equal(m.keyframes[3].T_world_cam, before[3])
+    np.testing.assert_allclose(m.xyz[ids[:3].ravel()], transform(S, xyz0[ids[:3].ravel()]))
+    np.testing.assert_array_equal(m.xyz[ids[3]], xyz0[ids[3]])
+    # the archive is in its keyframe's frame: only the scale changes it
+    np.testing.assert_allclose(m.keyframes[0].archive.p_cam[:, 2], 10.0)
+    world = transform(m.keyframes[0].T_world_cam, m.keyframes[0].archive.p_cam)
+    np.testing.assert_allclose(world, transform(S, xyz0[ids[0]]), atol=1e-9)
+
+
+def test_the_frames_of_a_scaled_keyframe_scale_with_it():
+    m, _ = _map_with_points(n_kf=1)
+    kf = m.keyframes[0]
+    record = PoseRecord()
+    record.add_keyframe(kf)
+    record.add_frame(1.5, kf, _pose(0.5, 10.0))
+    S = sim3_matrix(3.0, np.eye(3), np.array([0.0, 0.0, 1.0]))
+    m.correct({kf.id: kf.T_world_cam.copy()}, {kf.id: S @ kf.T_world_cam})
+    record.rescale({kf.id: 3.0})
+    traj = record.trajectory()
+    np.testing.assert_allclose(traj.T_world_cam[1][:3, 3], [1.5, 0.0, 1.0])  # 0.5 m x 3, + 1 m
+    np.testing.assert_allclose(traj.T_world_cam[1][:3, :3], _pose(0.5, 10.0)[:3, :3])
+    assert invert(traj.T_world_cam[0])[2, 3] == pytest.approx(-1.0)
