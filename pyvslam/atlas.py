@@ -18,6 +18,7 @@ keyframes carries over to every frame tracked from them.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -160,7 +161,7 @@ class Atlas:
             if res.T_cam_world is not None:
                 seen = res.point_ids[res.point_ids >= 0]
                 the_map.revive(seen, points.xyz[np.searchsorted(points.ids, seen)])
-                return res
+                return dataclasses.replace(res, relocalized=True)
         return None
 
     def end_loss(self, frame_index: int, how: str, n: int) -> None:

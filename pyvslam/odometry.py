@@ -229,13 +229,14 @@ class VisualOdometry:
         timings["track"] = ms_since(t0)
         if res.T_cam_world is None:
             return self._on_lost(frame, kps, uv, res)
-        state = TrackState.OK if self._lost == 0 else TrackState.RELOCALIZED
+        found_again = self._lost > 0 or res.relocalized  # after a loss, or at an old place
+        state = TrackState.RELOCALIZED if found_again else TrackState.OK
         T_cw = res.T_cam_world
-        if self._lost:
+        if found_again:
             self.counts["relocalizations"] += 1
             self.atlas.end_loss(frame.index, "relocalized", self._lost)
         # a PnP fallback's motion too: the latest motion is the best prediction (ORB-SLAM)
-        self.motion.tracked(T_cw, PreviousFrame(uv, kps.descriptors, T_cw), not self._lost)
+        self.motion.tracked(T_cw, PreviousFrame(uv, kps.descriptors, T_cw), not found_again)
         self._last_ids, self._lost, self._tries = res.point_ids, 0, 0
         self._frames_since_kf += 1
         t0 = time.perf_counter()

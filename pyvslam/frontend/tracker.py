@@ -55,6 +55,8 @@ class TrackResult:
         visible_ids, found_ids: map points in view at the final pose, and those of them
             matched as inliers (empty unless the search got that far): the map's counters.
         outlier_idx: (K,) int64 keypoints matched to a map point but rejected by the refinement.
+        relocalized: posed from scratch against keyframes the frame resembles, not against
+            the local map (set by the odometry's relocalization).
     """
 
     T_cam_world: np.ndarray | None
@@ -65,6 +67,7 @@ class TrackResult:
     visible_ids: np.ndarray = field(default_factory=_no_ids)
     found_ids: np.ndarray = field(default_factory=_no_ids)
     outlier_idx: np.ndarray = field(default_factory=_no_ids)
+    relocalized: bool = False
 
 
 class Tracker:

@@ -1,0 +1,61 @@
+"""Relocalization: a camera found again after a blackout, and a camera carried back to a place
+its map saw long before (found by the keyframe database, not by the local map).
+
+Measured on the demo clip (100 frames of KITTI 07, seed 0): uninterrupted ATE 0.245 m; with
+frames 60-64 black, tracked again at frame 65, ATE 0.202 m; its images 6-11 shown again after
+frame 99 are each posed within 3 mm of where the run had posed them. On the shared clip of
+KITTI 07 (160 frames): 0.279 m uninterrupted, 0.238 m with frames 60-64 black, tracked at 65.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pyvslam
+from pyvslam.datasets import open_sequence
+from pyvslam.odometry import VisualOdometry
+from pyvslam.types import Frame, TrackState
+
+
+def test_the_demo_clip_is_found_again_after_five_black_frames():
+    res = pyvslam.run(blackout="60-64", write=False)
+    assert res.losses == [{"frame": 60, "frames": 5, "ended": "relocalized", "at": 65}]
+    assert not res.breaks and res.counts["reinitializations"] == 0
+    states = [rec["state"] for rec in res.frames]
+    assert states[65] == "RELOCALIZED" and states[66] == "OK"
+    assert res.ate.rmse < 0.30  # measured 0.202 m (0.245 m uninterrupted)
+    assert not res.loops and not res.merges  # a drive forward: no place seen twice
+
+
+@pytest.mark.parametrize("relocalization", [True, False])
+def test_a_camera_carried_back_is_posed_where_it_was(relocalization):
+    seq = open_sequence("demo")
+    config = {"relocalization.enabled": relocalization}
+    with VisualOdometry(seq.camera, config, seed=0) as vo:
+        poses = {i: vo.process(seq.frame(i)).T_world_cam for i in range(len(seq))}
+        dt = seq.timestamps[1] - seq.timestamps[0]
+        again = []
+        for k, i in enumerate(range(6, 12)):  # the images of frames 6-11, after frame 99
+            t = float(seq.timestamps[-1] + (k + 1) * dt)
+            again.append((i, vo.process(Frame(len(seq) + k, t, seq.frame(i).image))))
+    if not relocalization:  # the local map is 90 frames ahead: lost, then a new map
+        assert all(r.state in (TrackState.LOST, TrackState.REINITIALIZED) for _, r in again)
+        assert len(vo.breaks) == 1
+        return
+    assert again[0][1].state == TrackState.RELOCALIZED
+    assert all(r.state == TrackState.OK for _, r in again[1:])
+    for i, r in again:
+        assert np.linalg.norm(r.T_world_cam[:3, 3] - poses[i][:3, 3]) < 0.005  # measured < 3 mm
+    assert vo.losses == [{"frame": 100, "frames": 0, "ended": "relocalized", "at": 100}]
+    assert not vo.breaks
+
+
+def test_kitti07_blackout_resumes_in_the_same_map(shared_data):
+    whole = pyvslam.run("KITTI/07", data_root=shared_data, write=False)
+    res = pyvslam.run("KITTI/07", data_root=shared_data, write=False, blackout=(60, 64))
+    (loss,) = res.losses
+    assert loss["frame"] == 60 and loss["ended"] == "relocalized" and loss["at"] <= 65 + 5
+    assert not res.breaks and len(res.ate.segments) == 1
+    assert res.ate.rmse <= 1.2 * whole.ate.rmse  # measured 0.238 m against 0.279 m
+    assert res.ate.rmse < 0.36
