@@ -209,11 +209,13 @@ class Atlas:
         # The starting point: the query and its covisible keyframes where the loop puts them.
         start = S0.copy()
         move = match.S_world_query @ np.linalg.inv(S0[q])
-        for k in [match.query.id, *graph.neighbours(match.query.id)]:
-            if k in index:
-                start[index[k]] = move @ S0[index[k]]
-        loop_edge = (m, q, match.S_match_query)
-        result = optimize_pose_graph(start, edges, fixed=[m], loop_edges=[loop_edge])
+        near = [k for k in [match.query.id, *graph.neighbours(match.query.id)] if k in index]
+        for k in near:
+            start[index[k]] = move @ S0[index[k]]
+        # the loop's links: the recognized keyframe to the query and to each keyframe near it,
+        # as the loop places them (ORB-SLAM's loop connections)
+        loops = [(m, index[k], relative_sim3(start[m], start[index[k]])) for k in near]
+        result = optimize_pose_graph(start, edges, fixed=[m], loop_edges=loops)
         before = {kf.id: S0[i] for i, kf in enumerate(kfs)}
         after = {kf.id: result.S_world_cam[i] for i, kf in enumerate(kfs)}
         the_map.correct(before, after)
