@@ -105,3 +105,17 @@ def test_the_frames_of_a_scaled_keyframe_scale_with_it():
     np.testing.assert_allclose(traj.T_world_cam[1][:3, 3], [1.5, 0.0, 1.0])  # 0.5 m x 3, + 1 m
     np.testing.assert_allclose(traj.T_world_cam[1][:3, :3], _pose(0.5, 10.0)[:3, :3])
     assert invert(traj.T_world_cam[0])[2, 3] == pytest.approx(-1.0)
+
+
+def test_a_merged_break_no_longer_cuts_the_trajectory():
+    from pyvslam.api import map_segments
+    from pyvslam.types import Trajectory
+
+    t = np.arange(10, dtype=float)
+    traj = Trajectory(t, np.tile(np.eye(4), (10, 1, 1)))
+    records = [{"index": i, "timestamp": float(i)} for i in range(10)]
+    cut = [{"frame": 5, "reason": "lost for 5 frames"}]
+    pieces, frames = map_segments(traj, records, cut)
+    assert frames == [(0, 4), (5, 9)]
+    pieces, frames = map_segments(traj, records, [{**cut[0], "merged_at": 8}])
+    assert frames == [(0, 9)] and len(pieces[0].timestamps) == 10

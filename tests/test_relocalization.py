@@ -59,3 +59,32 @@ def test_kitti07_blackout_resumes_in_the_same_map(shared_data):
     assert not res.breaks and len(res.ate.segments) == 1
     assert res.ate.rmse <= 1.2 * whole.ate.rmse  # measured 0.238 m against 0.279 m
     assert res.ate.rmse < 0.36
+
+
+def test_a_new_map_that_sees_an_old_place_is_merged_into_the_old_map():
+    """Relocalization off: the camera carried back starts a second map, which recognizes
+    the first map's keyframes and is moved, turned and scaled into its world. Measured: the
+    second map starts at frame 105, is merged at frame 119, and the replayed images 11-46 are
+    posed within 8 mm of where the first pass posed them (a frame's step is 32 mm)."""
+    seq = open_sequence("demo")
+    with VisualOdometry(seq.camera, {"relocalization.enabled": False}, seed=0) as vo:
+        for i in range(len(seq)):
+            vo.process(seq.frame(i))
+        dt = seq.timestamps[1] - seq.timestamps[0]
+        replayed = {}
+        for k, i in enumerate(range(6, 60)):
+            t = float(seq.timestamps[-1] + (k + 1) * dt)
+            vo.process(Frame(len(seq) + k, t, seq.frame(i).image))
+            replayed[i] = t
+    (merge,) = vo.merges
+    (cut,) = vo.breaks
+    assert merge["map"] == 1 and merge["into_map"] == 0 and merge["inliers"] >= 20
+    assert cut["merged_at"] == merge["frame"] and merge["frame"] < len(seq) + 30
+    traj = vo.trajectory()
+    pos = {float(t): T[:3, 3] for t, T in zip(traj.timestamps, traj.T_world_cam, strict=True)}
+    errors = [
+        np.linalg.norm(pos[replayed[i]] - pos[float(seq.timestamps[i])])
+        for i in range(11, 47)
+        if replayed[i] in pos
+    ]
+    assert len(errors) >= 30 and max(errors) < 0.012
