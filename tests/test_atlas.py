@@ -67,7 +67,7 @@ def test_revived_points_are_alive_at_their_new_place_and_not_counted_twice():
     m.revive(ids[0][:2], np.ones((2, 3)))
     assert m.alive[ids[0][:2]].all() and not m.alive[ids[0][2:]].any()
     np.testing.assert_array_equal(m.xyz[ids[0][:2]], np.ones((2, 3)))
-    assert m.generation > g
+    assert m.generation == g  # a pending window names none of them: it may still be written
     assert len(m.surviving_points()) == ids.size  # alive or forgotten, each point once
 
 

@@ -214,15 +214,15 @@ class Map:
         return out
 
     def revive(self, ids: np.ndarray, xyz: np.ndarray) -> None:
-        """Bring forgotten points back at ``xyz`` (P, 3): a relocalized frame sees them again.
-        They come back without observations; the keyframe that sees them adds its own."""
+        """Bring forgotten points back at ``xyz`` (P, 3), seen again by a relocalized frame, with
+        no observations (its keyframe adds them). The generation stays: a pending window holds
+        no dead point and none of its ids or keypoint indices change, so it can still be written."""
         ids = np.asarray(ids, np.int64)
         dead = ~self.alive[ids]
         ids = ids[dead]
         self.xyz[ids] = np.asarray(xyz, np.float64)[dead]
         self.alive[ids], self.forgotten[ids], self.n_obs[ids] = True, False, 0
         self.visible[ids] = self.found[ids] = 1
-        self.generation += 1
 
     def remove_observations(self, kf: Keyframe, kp_index: np.ndarray) -> None:
         """Forget that ``kf`` sees the points at keypoints ``kp_index``; orphaned points die."""
