@@ -30,6 +30,7 @@ from .config import VOConfig
 from .frontend.tracker import Tracker, TrackResult
 from .geometry import sim3_parts
 from .loop.closing import PlaceMatch, PlaceRecognizer
+from .loop.global_ba import global_adjustment
 from .mapping.map import Keyframe, Map
 from .types import Keypoints, Trajectory
 
@@ -222,6 +223,15 @@ class Atlas:
         scales = {kf.id: float(s) for kf, s in zip(kfs, result.scales, strict=True)}
         self.poses.rescale(scales)
         graph.add_loop_edge(match.match.id, match.query.id)
+        # the query sees the recognized place's points again (fused): the loop holds in the
+        # global bundle adjustment and in the local map that tracking goes on with
+        old = self.places.group_points(match.match)
+        at = np.searchsorted(old.ids, match.match_ids)
+        the_map.fuse(match.query, match.query_kp, match.match_ids, old.xyz[at])
+        gba = {}
+        if self.config.loop.global_ba_iterations > 0:  # the recognized keyframe and the next fixed
+            fixed = {match.match.id, kfs[min(m + 1, len(kfs) - 1)].id}
+            gba = global_adjustment(the_map, self.K, self.config, fixed)
         shift = float(np.linalg.norm(result.S_world_cam[q][:3, 3] - S0[q][:3, 3]))
         record = {
             "frame": int(frame_index),
@@ -232,6 +242,7 @@ class Atlas:
             "matches_by_projection": int(match.n_projected),
             "scale": round(scales[match.query.id], 6),
             "shift": round(shift, 6),
+            "global_ba": gba,
         }
         self.loops.append(record)
         log.info(

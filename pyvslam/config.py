@@ -209,6 +209,9 @@ class LoopConfig:
     min_inliers: int = num(20, 3, COUNT)
     # points of the recognized keyframe's group the new keyframe must be tracked against
     min_matches: int = num(40, 1, COUNT)
+    # Levenberg-Marquardt iterations of the global bundle adjustment after a loop's pose
+    # graph (every keyframe, every point); 0: none
+    global_ba_iterations: int = num(10, 0, 1000)
 
 
 @dataclasses.dataclass(frozen=True)

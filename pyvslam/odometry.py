@@ -39,7 +39,7 @@ from .geometry import invert
 from .initialization import MapInitializer, NewMap, velocity_of
 from .mapping.keyframes import need_keyframe, reference_tracked
 from .mapping.local_mapper import LocalMapper
-from .mapping.map import Keyframe, Map
+from .mapping.map import Keyframe, Map, local_point_ids
 from .types import Frame, KeypointDetail, Keypoints, TrackState, Trajectory
 
 __all__ = [
@@ -266,13 +266,13 @@ class VisualOdometry:
         """The frame's pose: the motion model and a projection search against the local map,
         else (a stop, a frozen frame, a lost camera) PnP against recent keyframes' points."""
         cfg = self.config
-        local = the_map.local_point_ids(cfg.mapping.local_keyframes, also=self._last_ids)
+        local = local_point_ids(the_map, cfg.mapping.local_keyframes, also=self._last_ids)
         T_pred, points = self.motion.predict(self._lost), the_map.points(local)
         previous, lost = self.motion.previous, self._lost > 0
         res = self._tracker.track(points, uv, kps.descriptors, kps.octaves, T_pred, previous, lost)
         the_map.count_tracking(res.visible_ids, res.found_ids)
         if res.T_cam_world is None:
-            recent = the_map.local_point_ids(cfg.tracking.relocalize_keyframes)
+            recent = local_point_ids(the_map, cfg.tracking.relocalize_keyframes)
             res = self._tracker.relocalize(the_map.points(recent), uv, kps.descriptors, kps.octaves)
             the_map.count_tracking(res.visible_ids, res.found_ids)
         if res.T_cam_world is None:  # the keyframes of the whole map it looks like

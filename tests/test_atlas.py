@@ -119,3 +119,16 @@ def test_a_merged_break_no_longer_cuts_the_trajectory():
     assert frames == [(0, 4), (5, 9)]
     pieces, frames = map_segments(traj, records, [{**cut[0], "merged_at": 8}])
     assert frames == [(0, 9)] and len(pieces[0].timestamps) == 10
+
+
+def test_a_fused_keyframe_sees_the_old_points_instead_of_its_own():
+    m, ids = _map_with_points()
+    m.release_old_keyframes(keep=3)  # keyframe 0's points are forgotten
+    kf = m.keyframes[3]
+    g = m.generation
+    m.fuse(kf, np.array([0, 1]), ids[0][:2], np.full((2, 3), 7.0))
+    assert kf.point_ids[:2].tolist() == ids[0][:2].tolist()
+    assert m.alive[ids[0][:2]].all() and (m.n_obs[ids[0][:2]] == 1).all()
+    np.testing.assert_array_equal(m.xyz[ids[0][:2]], np.full((2, 3), 7.0))
+    assert not m.alive[ids[3][:2]].any()  # its own two, seen by it alone, are gone
+    assert m.alive[ids[3][2:]].all() and m.generation > g

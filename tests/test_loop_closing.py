@@ -2,7 +2,7 @@
 exact truth at half KITTI's resolution (620x188, 320 frames, about 40 s to render).
 
 Measured (seed 0): without loop closing ATE RMSE 1.459 m; with it one loop, closed at frame
-296 against keyframe 4 (frame 9), 75 inliers, ATE 0.485 m (0.33 of it). The bounds below are
+296 against keyframe 4 (frame 9), 75 inliers, ATE 0.388 m (0.27 of it). The bounds below are
 the goal (at most half the error without loop closing) and 1.5x the measured error.
 """
 
@@ -43,7 +43,7 @@ def test_the_loop_is_closed_once_where_the_drive_passes_its_start(runs):
 def test_loop_closing_halves_the_error_at_least(runs):
     on, off = runs["on"].ate.rmse, runs["off"].ate.rmse
     assert on <= 0.5 * off, (on, off)
-    assert on < 0.73  # measured 0.485 m
+    assert on < 0.58  # measured 0.388 m
     assert len(runs["on"].trajectory) == len(runs["off"].trajectory) == 320
     assert not runs["off"].loops and runs["off"].counts["loops"] == 0
 

@@ -67,6 +67,8 @@ class PlaceMatch:
         n_matches: descriptor matches between their landmarks; n_inliers: of them, those the
             Sim(3) explains; n_projected: keypoints of the query tracked against the match's
             group (inliers of the pose refinement).
+        query_kp, match_ids: (F,) those keypoints of the query, and the ids of the points of
+            the match's map they were tracked to (what a loop fuses).
     """
 
     query: Keyframe
@@ -75,6 +77,8 @@ class PlaceMatch:
     n_matches: int
     n_inliers: int
     n_projected: int
+    query_kp: np.ndarray
+    match_ids: np.ndarray
 
     @property
     def S_world_query(self) -> np.ndarray:
@@ -204,7 +208,7 @@ class PlaceRecognizer:
         tracked = self._track_query(query, match, match.T_world_cam @ est.matrix)
         if tracked is None:
             return None
-        S_world_query, found = tracked
+        S_world_query, found, query_kp, match_ids = tracked
         S = sim3_inverse(match.T_world_cam) @ S_world_query
         log.debug(
             "place %d -> %d: %d matches, %d Sim(3) inliers (scale %.3f), %d tracked",
@@ -215,14 +219,15 @@ class PlaceRecognizer:
             est.scale,
             found,
         )
-        return PlaceMatch(query, match, S, len(pairs), est.n_inliers, found)
+        return PlaceMatch(query, match, S, len(pairs), est.n_inliers, found, query_kp, match_ids)
 
     def _track_query(
         self, query: Keyframe, match: Keyframe, S_guess: np.ndarray
-    ) -> tuple[np.ndarray, int] | None:
+    ) -> tuple[np.ndarray, int, np.ndarray, np.ndarray] | None:
         """The query keyframe tracked against the match's group from ``S_guess`` (its pose in
-        the match's world by the Sim(3)): (its similarity S_world_query, points found), or
-        None when fewer than ``loop.min_matches`` are found."""
+        the match's world by the Sim(3)): (its similarity S_world_query, points found, the
+        keypoints that found them, their ids), or None when fewer than ``loop.min_matches``
+        are found."""
         points = self.group_points(match)
         s_guess = float(np.cbrt(np.linalg.det(S_guess[:3, :3])))
         T_guess = np.array(S_guess)
@@ -243,7 +248,9 @@ class PlaceRecognizer:
             return None
         scale = float(np.median(old_depth[ok] / own_depth[ok]))
         T_wq = invert(res.T_cam_world)
-        return sim3_matrix(scale, T_wq[:3, :3], T_wq[:3, 3]), res.n_inliers
+        found = np.flatnonzero(res.point_ids >= 0)
+        S_world_query = sim3_matrix(scale, T_wq[:3, :3], T_wq[:3, 3])
+        return S_world_query, res.n_inliers, found, res.point_ids[found]
 
     def group_points(self, kf: Keyframe, n_neighbours: int = 5) -> MapPoints:
         """The landmarks of ``kf`` and its strongest covisible neighbours, in world

@@ -52,6 +52,10 @@ class Landmarks:
     def __len__(self) -> int:
         return len(self.point_ids)
 
+    def placed(self, p_cam: np.ndarray) -> Landmarks:
+        """The same landmarks with their points at ``p_cam`` (M, 3)."""
+        return Landmarks(self.point_ids, self.descriptors, self.octaves, self.uv, p_cam)
+
     def scaled(self, scale: float) -> Landmarks:
         """The same landmarks after their keyframe's map was scaled by ``scale``."""
         return Landmarks(
@@ -217,12 +221,19 @@ class Map:
         """Bring forgotten points back at ``xyz`` (P, 3), seen again by a relocalized frame, with
         no observations (its keyframe adds them). The generation stays: a pending window holds
         no dead point and none of its ids or keypoint indices change, so it can still be written."""
-        ids = np.asarray(ids, np.int64)
-        dead = ~self.alive[ids]
-        ids = ids[dead]
+        dead = ~self.alive[np.asarray(ids, np.int64)]
+        ids = np.asarray(ids, np.int64)[dead]
         self.xyz[ids] = np.asarray(xyz, np.float64)[dead]
         self.alive[ids], self.forgotten[ids], self.n_obs[ids] = True, False, 0
         self.visible[ids] = self.found[ids] = 1
+
+    def fuse(self, kf: Keyframe, kp_index: np.ndarray, ids: np.ndarray, xyz: np.ndarray) -> None:
+        """``kf`` sees points ``ids`` (revived at ``xyz`` (P, 3) where forgotten) at keypoints
+        ``kp_index``, instead of what it saw there: the two ends of a loop become one map."""
+        self.remove_observations(kf, kp_index)  # advances the generation
+        self.revive(ids, xyz)
+        kf.point_ids[kp_index] = ids
+        np.add.at(self.n_obs, ids, 1)
 
     def remove_observations(self, kf: Keyframe, kp_index: np.ndarray) -> None:
         """Forget that ``kf`` sees the points at keypoints ``kp_index``; orphaned points die."""
@@ -262,6 +273,10 @@ class Map:
         for kf_id, T in poses.items():
             by_id[kf_id].T_world_cam = T
         self.xyz[point_ids] = xyz
+        for kf in (by_id[k] for k in poses if by_id[k].archive is not None):  # a global BA's
+            kf.archive = kf.archive.placed(
+                transform(kf.T_cam_world, self.xyz[kf.archive.point_ids])
+            )
         self.generation += 1
         for kf, kp_index in outliers:
             if len(kp_index):
@@ -324,17 +339,6 @@ class Map:
         """The last ``n`` keyframes that still hold data, oldest first."""
         return [kf for kf in self.keyframes[-n:] if kf.has_data]
 
-    def local_point_ids(self, n_keyframes: int, also: np.ndarray | None = None) -> np.ndarray:
-        """(P,) ids of living points seen by the last ``n_keyframes`` keyframes, ascending.
-
-        ``also``: more point ids to include (-1 entries are ignored), e.g. the last frame's.
-        """
-        seen = np.zeros(len(self.alive), bool)  # marking ids is cheaper than np.unique's sort
-        for ids in [kf.point_ids for kf in self.recent_keyframes(n_keyframes)] + [also]:
-            if ids is not None:
-                seen[ids[ids >= 0]] = True
-        return np.flatnonzero(seen & self.alive)
-
     def release_old_keyframes(self, keep: int) -> None:
         """Keep full data for the last ``keep`` keyframes; drop it (and orphaned points) before.
 
@@ -355,6 +359,17 @@ class Map:
         """(N, 3) float64 the living points and those forgotten with old keyframes."""
         n = self._size
         return self.xyz[np.flatnonzero(self.alive[:n] | self.forgotten[:n])].copy()
+
+
+def local_point_ids(the_map: Map, n_keyframes: int, also: np.ndarray | None = None) -> np.ndarray:
+    """(P,) ids of living points seen by the last ``n_keyframes`` keyframes of ``the_map``,
+    ascending. ``also``: more point ids to include (-1 entries are ignored), e.g. the last
+    frame's."""
+    seen = np.zeros(len(the_map.alive), bool)  # marking ids is cheaper than np.unique's sort
+    for ids in [kf.point_ids for kf in the_map.recent_keyframes(n_keyframes)] + [also]:
+        if ids is not None:
+            seen[ids[ids >= 0]] = True
+    return np.flatnonzero(seen & the_map.alive)
 
 
 def landmarks(the_map: Map, kf: Keyframe) -> Landmarks:
