@@ -97,6 +97,13 @@ class FrameLog:
             handle.write(buf.getvalue())
 
 
+def loop_segments(vo: Any) -> list[np.ndarray]:
+    """(2, 3) keyframe positions joined by each loop closed and each merge of ``vo``, now."""
+    where = {kf.id: kf.T_world_cam[:3, 3].copy() for kf in vo.atlas.poses.keyframes}
+    links = [*getattr(vo, "loops", []), *getattr(vo, "merges", [])]
+    return [np.stack([where[x["keyframe"]], where[x["matched_keyframe"]]]) for x in links]
+
+
 class LiveViewer:
     """Streams a run to rerun frame by frame and keeps what ``frames.npz`` needs.
 
@@ -116,6 +123,7 @@ class LiveViewer:
         self.rec.camera(label, camera.K, (camera.width, camera.height))
         self.frames = FrameLog()
         self._path: list[np.ndarray] = []
+        self._n_loops = 0
         self._queue: queue.Queue = queue.Queue(maxsize=8)  # bounded: memory stays flat
         self._worker = threading.Thread(target=self._drain, name="pyvslam-viz", daemon=True)
         self._worker.start()
@@ -135,6 +143,11 @@ class LiveViewer:
             if result.is_keyframe:  # read now: the map changes while the worker logs
                 item["keyframes"] = vo.keyframe_trajectory().T_world_cam[:, :3, 3]
                 item["map"] = vo.surviving_points()
+                links = loop_segments(vo)
+                if len(links) != self._n_loops:  # a loop or merge moved the path so far
+                    self._n_loops = len(links)
+                    self._path = list(vo.trajectory().T_world_cam[:, :3, 3])
+                    item["path"], item["loops"] = np.asarray(self._path), links
         self._queue.put(item)
 
     def _drain(self) -> None:
@@ -159,6 +172,8 @@ class LiveViewer:
         if "keyframes" in item:
             rec.keyframes(run, item["keyframes"])
             rec.map_points(run, item["map"])
+        if "loops" in item:
+            rec.loops(run, item["loops"])
 
     def finish(self, result: Any, map_xyz: np.ndarray) -> None:
         """The final trajectory, keyframes and map (N, 3); the ground truth aligned to them."""

@@ -156,6 +156,13 @@ class Recording:
             self.rr.Points3D(positions, colors=(255, 200, 0), radii=0.15),
         )
 
+    def loops(self, run: str, segments: list[np.ndarray]) -> None:
+        """Each closed loop or merge as a line from the keyframe that saw the place again to
+        the keyframe that had seen it, (2, 3) metres each."""
+        self.stream.log(
+            run_path(run, "loops"), self.rr.LineStrips3D(segments, colors=(255, 40, 40), radii=0.05)
+        )
+
     def map_points(self, run: str, xyz: np.ndarray) -> None:
         self.stream.log(
             run_path(run, "map"), self.rr.Points3D(xyz, colors=(200, 200, 200), radii=0.03)
