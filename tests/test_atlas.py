@@ -80,7 +80,9 @@ def test_a_correction_moves_keyframes_points_and_scales_archives():
     xyz0 = m.xyz[: ids.size].copy()
     m.correct(before, after)
     for kf in m.keyframes[:3]:
-        np.testing.assert_allclose(kf.T_world_cam[:3, 3], transform(S, before[kf.id][None, :3, 3])[0])
+        np.testing.assert_allclose(
+            kf.T_world_cam[:3, 3], transform(S, before[kf.id][None, :3, 3])[0]
+        )
         R = kf.T_world_cam[:3, :3]
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)  # rigid again
     np.testing.assert_array_equal(m.keyframes[3].T_world_cam, before[3])

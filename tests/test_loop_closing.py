@@ -21,13 +21,22 @@ def loop_drive(tmp_path_factory):
     return synth.render(out, preset="loop_drive", width=620, height=188)
 
 
-@pytest.fixture(scope="module")
-def runs(loop_drive):
-    def go(loop: bool, seed: int = 0):
-        config = {"loop.enabled": loop}
-        return pyvslam.run(str(loop_drive), config=config, seed=seed, write=False)
+def _has_rerun() -> bool:
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
-    return {"on": go(True), "off": go(False), "again": go(True)}
+
+@pytest.fixture(scope="module")
+def runs(loop_drive, tmp_path_factory):
+    def go(loop: bool, rrd=None):
+        config = {"loop.enabled": loop}
+        return pyvslam.run(str(loop_drive), config=config, seed=0, write=False, rrd=rrd)
+
+    rrd = tmp_path_factory.mktemp("rrd") / "loop.rrd" if _has_rerun() else None
+    return {"on": go(True), "off": go(False), "again": go(True, rrd), "rrd": rrd}
 
 
 def test_the_loop_is_closed_once_where_the_drive_passes_its_start(runs):
@@ -53,3 +62,14 @@ def test_a_run_with_loop_closing_repeats_bit_for_bit(runs):
     np.testing.assert_array_equal(a.timestamps, b.timestamps)
     np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
     assert runs["on"].loops == runs["again"].loops
+
+
+def test_the_recording_shows_the_loop(runs):
+    """The repeated run was recorded (``--rrd``): its loop is a line of the viewer."""
+    if runs["rrd"] is None:
+        pytest.skip('rerun-sdk not installed (pip install "pyvslam[viz]")')
+    from tests.test_viz import read_rrd
+
+    entities = read_rrd(runs["rrd"])
+    (strips,) = entities["/world/none/loops"].values()
+    assert strips == 1  # one line: the loop's two keyframes
