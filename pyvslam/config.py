@@ -209,6 +209,9 @@ class LoopConfig:
     min_inliers: int = num(20, 3, COUNT)
     # points of the recognized keyframe's group the new keyframe must be tracked against
     min_matches: int = num(40, 1, COUNT)
+    # the loop's scale from the tracked points' depths and the RANSAC Sim(3)'s scale may differ
+    # by this factor at most (a map whose scale has collapsed gives depths near zero)
+    max_scale_disagreement: float = num(2.0, 1.0, 1e6, lo_open=True)
     # Levenberg-Marquardt iterations of the global bundle adjustment after a loop's pose
     # graph (every keyframe, every point); 0: none
     global_ba_iterations: int = num(10, 0, 1000)

@@ -209,6 +209,16 @@ class PlaceRecognizer:
         if tracked is None:
             return None
         S_world_query, found, query_kp, match_ids = tracked
+        scale = float(np.cbrt(np.linalg.det(S_world_query[:3, :3])))
+        if abs(np.log(scale / est.scale)) > np.log(self.config.loop.max_scale_disagreement):
+            log.debug(
+                "place %d -> %d: scales %.3g and %.3g disagree",
+                query.id,
+                match.id,
+                scale,
+                est.scale,
+            )
+            return None  # the two estimates of the scale: one of them is wrong
         S = sim3_inverse(match.T_world_cam) @ S_world_query
         log.debug(
             "place %d -> %d: %d matches, %d Sim(3) inliers (scale %.3f), %d tracked",
