@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -191,10 +192,15 @@ class Atlas:
 
     # ---- corrections --------------------------------------------------------------------
     def apply(self, match: PlaceMatch, the_map: Map, frame_index: int) -> Correction:
-        """Apply a recognized place to the current map ``the_map``: a loop or a merge."""
+        """Apply a recognized place to the current map ``the_map``: a loop or a merge. Its
+        record gets ``ms``, the milliseconds the correction took (the tracking waited them)."""
+        t0 = time.perf_counter()
         if match.match in the_map.keyframes:
-            return self._close_loop(match, the_map, frame_index)
-        return self._merge(match, the_map, frame_index)
+            fix = self._close_loop(match, the_map, frame_index)
+        else:
+            fix = self._merge(match, the_map, frame_index)
+        fix.record["ms"] = round((time.perf_counter() - t0) * 1000.0, 1)
+        return fix
 
     def _close_loop(self, match: PlaceMatch, the_map: Map, frame_index: int) -> Correction:
         kfs = the_map.keyframes
