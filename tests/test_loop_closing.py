@@ -61,7 +61,10 @@ def test_a_run_with_loop_closing_repeats_bit_for_bit(runs):
     a, b = runs["on"].trajectory, runs["again"].trajectory
     np.testing.assert_array_equal(a.timestamps, b.timestamps)
     np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
-    assert runs["on"].loops == runs["again"].loops
+    def what(loops):  # all but the milliseconds it took
+        return [{k: v for k, v in loop.items() if k != "ms"} for loop in loops]
+
+    assert what(runs["on"].loops) == what(runs["again"].loops)
 
 
 def test_the_recording_shows_the_loop(runs):
