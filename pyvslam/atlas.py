@@ -239,17 +239,8 @@ class Atlas:
             fixed = {match.match.id, kfs[min(m + 1, len(kfs) - 1)].id}
             gba = global_adjustment(the_map, self.K, self.config, fixed)
         shift = float(np.linalg.norm(result.S_world_cam[q][:3, 3] - S0[q][:3, 3]))
-        record = {
-            "frame": int(frame_index),
-            "keyframe": int(match.query.id),
-            "matched_keyframe": int(match.match.id),
-            "matched_frame": int(match.match.frame_index),
-            "inliers": int(match.n_inliers),
-            "matches_by_projection": int(match.n_projected),
-            "scale": round(scales[match.query.id], 6),
-            "shift": round(shift, 6),
-            "global_ba": gba,
-        }
+        record = _record(match, frame_index, scales[match.query.id])
+        record.update(shift=round(shift, 6), global_ba=gba)
         self.loops.append(record)
         log.info(
             "frame %d: loop closed with keyframe %d (frame %d), %d inliers, moved %.3f, scale %.3f",
@@ -275,17 +266,7 @@ class Atlas:
         for b in self.breaks[joined:mine]:  # the breaks between the two maps no longer cut
             b.setdefault("merged_at", int(frame_index))
         self.places.joined(old, the_map)
-        record = {
-            "frame": int(frame_index),
-            "keyframe": int(match.query.id),
-            "matched_keyframe": int(match.match.id),
-            "matched_frame": int(match.match.frame_index),
-            "map": mine,
-            "into_map": joined,
-            "inliers": int(match.n_inliers),
-            "matches_by_projection": int(match.n_projected),
-            "scale": round(float(s), 6),
-        }
+        record = {**_record(match, frame_index, s), "map": mine, "into_map": joined}
         self.merges.append(record)
         log.info(
             "frame %d: map %d merged into map %d at keyframe %d (frame %d), scale %.3f",
@@ -297,3 +278,16 @@ class Atlas:
             s,
         )
         return Correction("merge", float(s), record)
+
+
+def _record(match: PlaceMatch, frame_index: int, scale: float) -> dict:
+    """What ``run.json`` says of a loop or merge: where, against what, how well, what scale."""
+    return {
+        "frame": int(frame_index),
+        "keyframe": int(match.query.id),
+        "matched_keyframe": int(match.match.id),
+        "matched_frame": int(match.match.frame_index),
+        "inliers": int(match.n_inliers),
+        "matches_by_projection": int(match.n_projected),
+        "scale": round(float(scale), 6),
+    }

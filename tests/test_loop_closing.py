@@ -13,20 +13,13 @@ import pytest
 
 import pyvslam
 from pyvslam.datasets import synth
+from tests.test_viz import _has_rerun, read_rrd
 
 
 @pytest.fixture(scope="module")
 def loop_drive(tmp_path_factory):
     out = tmp_path_factory.mktemp("loop") / "loop_drive_half"
     return synth.render(out, preset="loop_drive", width=620, height=188)
-
-
-def _has_rerun() -> bool:
-    try:
-        import rerun  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +54,7 @@ def test_a_run_with_loop_closing_repeats_bit_for_bit(runs):
     a, b = runs["on"].trajectory, runs["again"].trajectory
     np.testing.assert_array_equal(a.timestamps, b.timestamps)
     np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
+
     def what(loops):  # all but the milliseconds it took
         return [{k: v for k, v in loop.items() if k != "ms"} for loop in loops]
 
@@ -71,8 +65,6 @@ def test_the_recording_shows_the_loop(runs):
     """The repeated run was recorded (``--rrd``): its loop is a line of the viewer."""
     if runs["rrd"] is None:
         pytest.skip('rerun-sdk not installed (pip install "pyvslam[viz]")')
-    from tests.test_viz import read_rrd
-
     entities = read_rrd(runs["rrd"])
     (strips,) = entities["/world/none/loops"].values()
     assert strips == 1  # one line: the loop's two keyframes

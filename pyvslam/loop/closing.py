@@ -38,7 +38,7 @@ import numpy as np
 from ..config import VOConfig
 from ..frontend.matching import match_brute_force
 from ..frontend.tracker import Tracker
-from ..geometry import invert, sim3_inverse, sim3_matrix, transform
+from ..geometry import invert, sim3_inverse, sim3_matrix, sim3_parts, transform
 from ..mapping.map import Keyframe, Landmarks, Map, landmarks
 from ..place.database import KeyframeDatabase, check_consistency, loop_candidates
 from ..place.database import relocalization_candidates as reloc_candidates
@@ -209,7 +209,7 @@ class PlaceRecognizer:
         if tracked is None:
             return None
         S_world_query, found, query_kp, match_ids = tracked
-        scale = float(np.cbrt(np.linalg.det(S_world_query[:3, :3])))
+        scale = sim3_parts(S_world_query)[0]
         if abs(np.log(scale / est.scale)) > np.log(self.config.loop.max_scale_disagreement):
             log.debug(
                 "place %d -> %d: scales %.3g and %.3g disagree",
@@ -239,9 +239,8 @@ class PlaceRecognizer:
         keypoints that found them, their ids), or None when fewer than ``loop.min_matches``
         are found."""
         points = self.group_points(match)
-        s_guess = float(np.cbrt(np.linalg.det(S_guess[:3, :3])))
-        T_guess = np.array(S_guess)
-        T_guess[:3, :3] /= s_guess
+        _, R, t = sim3_parts(S_guess)
+        T_guess = sim3_matrix(1.0, R, t)  # the camera's rigid pose, its scale taken out
         kps = query.keypoints
         res = self._tracker.track(points, query.uv, kps.descriptors, kps.octaves, invert(T_guess))
         if res.T_cam_world is None or res.n_inliers < self.config.loop.min_matches:

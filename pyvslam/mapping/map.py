@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import MapError
-from ..geometry import invert, sim3_inverse, sim3_parts, transform
+from ..geometry import invert, sim3_inverse, sim3_matrix, sim3_parts, transform
 from ..types import Keypoints, MapPoints
 from .covisibility import CovisibilityGraph, shared_points
 
@@ -58,9 +58,7 @@ class Landmarks:
 
     def scaled(self, scale: float) -> Landmarks:
         """The same landmarks after their keyframe's map was scaled by ``scale``."""
-        return Landmarks(
-            self.point_ids, self.descriptors, self.octaves, self.uv, self.p_cam * scale
-        )
+        return self.placed(self.p_cam * scale)
 
 
 class Keyframe:
@@ -296,7 +294,7 @@ class Map:
             rows = np.flatnonzero(ref == kf.id)
             self.xyz[rows] = transform(after @ sim3_inverse(before), self.xyz[rows])
             s, R, t = sim3_parts(after)
-            kf.T_world_cam = _rigid(R, t)
+            kf.T_world_cam = sim3_matrix(1.0, R, t)
             if kf.archive is not None:
                 kf.archive = kf.archive.scaled(s / sim3_parts(before)[0])
         self.generation += 1
@@ -383,12 +381,6 @@ def landmarks(the_map: Map, kf: Keyframe) -> Landmarks:
     kps = kf.keypoints
     p_cam = transform(kf.T_cam_world, the_map.xyz[ids])
     return Landmarks(ids, kps.descriptors[index], kps.octaves[index], kf.uv[index], p_cam)
-
-
-def _rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    return T
 
 
 def _no_landmarks() -> Landmarks:
