@@ -134,8 +134,7 @@ def view(
     runs = [read_results(f) for f in folders]
     labels = _unique([r.label for r in runs])
     rec = Recording(labels, spawn=spawn, rrd=rrd)
-    n = 0
-    gt_logged = False
+    players, gt_logged = [], False
     for label, folder in zip(labels, runs, strict=True):
         seq = _open(folder, data_root)
         sim3 = _alignment(folder, seq)
@@ -144,9 +143,17 @@ def view(
             gt_logged = True
         if seq is not None:
             rec.camera(label, seq.camera.K, (seq.camera.width, seq.camera.height))
-        n = max(n, _log_run(rec, label, folder, seq if images else None, sim3))
+        players.append(_Player(rec, label, folder, seq if images else None, sim3))
+    # frame by frame across the runs, so that every column advances together as it loads
+    indices = sorted({i for p in players for i in p.records})
+    for index in indices:
+        rec.set_frame(index)
+        for p in players:
+            p.log_frame(index)
+    for p in players:
+        p.log_map()
     rec.close()
-    return n
+    return max((len(p.records) for p in players), default=0)
 
 
 def _unique(labels: list[str]) -> list[str]:
@@ -174,37 +181,49 @@ def _alignment(folder: ResultsFolder, seq: Any):
         return None
 
 
-def _log_run(rec: Recording, label: str, folder: ResultsFolder, seq: Any, sim3) -> int:
-    """Every frame of one run, then its map; returns the frames logged."""
-    traj = folder.trajectory
-    T = _poses(sim3, traj.T_world_cam) if sim3 is not None else traj.T_world_cam
-    kf_t = folder.keyframes.timestamps if folder.keyframes is not None else np.zeros(0)
-    kf_xyz = folder.keyframes.T_world_cam[:, :3, 3] if folder.keyframes is not None else None
-    if kf_xyz is not None and sim3 is not None:
-        kf_xyz = _transform(sim3, kf_xyz)
-    fr = folder.frames
-    rows = {int(i): k for k, i in enumerate(fr["index"])} if fr is not None else {}
-    records = folder.run.get("frames", [])
-    for record in records:
-        index = int(record["index"])
-        rec.set_frame(index)
+class _Player:
+    """One run's frames, logged one at a time into a shared recording."""
+
+    def __init__(self, rec: Recording, label: str, folder: ResultsFolder, seq: Any, sim3):
+        self.rec, self.label, self.folder, self.seq, self.sim3 = rec, label, folder, seq, sim3
+        traj = folder.trajectory
+        self.T = _poses(sim3, traj.T_world_cam) if sim3 is not None else traj.T_world_cam
+        kfs = folder.keyframes
+        self.kf_t = kfs.timestamps if kfs is not None else np.zeros(0)
+        self.kf_xyz = kfs.T_world_cam[:, :3, 3] if kfs is not None else None
+        if self.kf_xyz is not None and sim3 is not None:
+            self.kf_xyz = _transform(sim3, self.kf_xyz)
+        fr = folder.frames
+        self.rows = {int(i): k for k, i in enumerate(fr["index"])} if fr is not None else {}
+        self.records = {int(r["index"]): r for r in folder.run.get("frames", [])}
+
+    def log_frame(self, index: int) -> None:
+        """Everything this run knew at frame ``index`` (nothing if it did not process it)."""
+        record = self.records.get(index)
+        if record is None:
+            return
+        rec, label, traj = self.rec, self.label, self.folder.trajectory
         rec.scalars(label, frame_scalars(record))
         k = np.flatnonzero(np.abs(traj.timestamps - record["timestamp"]) < 1e-6)
         if len(k):
-            rec.pose(label, T[k[0]])
-            rec.path_so_far(label, T[: k[0] + 1, :3, 3])
-        if kf_xyz is not None and record.get("keyframe"):
-            rec.keyframes(label, kf_xyz[kf_t <= record["timestamp"] + 1e-6])
-        if seq is not None and record["state"] != "SKIPPED":
+            rec.pose(label, self.T[k[0]])
+            rec.path_so_far(label, self.T[: k[0] + 1, :3, 3])
+        if self.kf_xyz is not None and record.get("keyframe"):
+            rec.keyframes(label, self.kf_xyz[self.kf_t <= record["timestamp"] + 1e-6])
+        if self.seq is not None and record["state"] != "SKIPPED":
             try:
-                rec.image(label, jpeg(seq.frame(index).image))
+                rec.image(label, jpeg(self.seq.frame(index).image))
             except DatasetError as exc:
                 log.warning("frame %d: no image: %s", index, exc)
-        if index in rows:
-            _log_keypoints(rec, label, fr, rows[index])
-    xyz = folder.map_xyz
-    rec.map_points(label, _transform(sim3, xyz) if sim3 is not None else xyz)
-    return len(records)
+        if index in self.rows:
+            _log_keypoints(rec, label, self.folder.frames, self.rows[index])
+
+    def log_map(self) -> None:
+        """The run's surviving map points (logged once, at its last frame)."""
+        xyz = self.folder.map_xyz
+        self.rec.map_points(
+            self.label, _transform(self.sim3, xyz) if self.sim3 is not None else xyz
+        )
 
 
 def _log_keypoints(rec: Recording, label: str, fr: dict[str, np.ndarray], row: int) -> None:
