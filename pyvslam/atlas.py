@@ -12,6 +12,10 @@ place recognizer (:mod:`pyvslam.loop.closing`) finds:
   scaled into the earlier map's world by the similarity between the two keyframes, and its
   break is marked merged, so the two maps' frames are one trajectory from then on.
 
+A loop's global bundle adjustment follows its pose graph a few seconds of the sequence later
+(``loop.global_ba_delay_s``), optimized meanwhile in a helper process
+(:mod:`pyvslam.loop.global_ba`), so the tracking does not wait for it.
+
 Frame poses are kept relative to a keyframe (:class:`PoseRecord`), so a correction of the
 keyframes carries over to every frame tracked from them.
 """
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,7 +36,7 @@ from .config import VOConfig
 from .frontend.tracker import Tracker, TrackResult
 from .geometry import sim3_parts
 from .loop.closing import PlaceMatch, PlaceRecognizer
-from .loop.global_ba import global_adjustment
+from .loop.global_ba import PendingAdjustment, finish_global_adjustment, start_global_adjustment
 from .mapping.map import Keyframe, Map
 from .types import Keypoints, Trajectory
 
@@ -126,6 +131,8 @@ class Atlas:
         self.merges: list[dict] = []
         self.losses: list[dict] = []  # {"frame", "frames", "ended", "at"} per loss of the camera
         self.places: PlaceRecognizer | None = None  # made at the first keyframe
+        self.pending: PendingAdjustment | None = None  # a loop's global BA, not written yet
+        self._helper = None  # the helper process global BAs go to (a BundleAdjustHelper)
 
     def index(self, kf: Keyframe, the_map: Map) -> bool:
         """Put a new keyframe of ``the_map`` into the place database (when place recognition
@@ -135,6 +142,7 @@ class Atlas:
             return False
         if self.places is None:
             self.places = PlaceRecognizer(self.K, cfg, self.size, self.seed)
+            self._helper = _global_helper(cfg)  # started now: ready by the first loop
         self.places.add(kf, the_map)
         return True
 
@@ -149,7 +157,32 @@ class Atlas:
         if match is None:
             return None
         flush()
-        return self.apply(match, the_map, frame_index)
+        self.land(math.inf, flush)  # an earlier loop's global BA first
+        fix = self.apply(match, the_map, frame_index)
+        self.land(kf.timestamp, flush)  # at once when loop.global_ba_delay_s is 0
+        return fix
+
+    def land(self, timestamp: float, flush: Callable[[], None], ref: Keyframe | None = None):
+        """Write the pending global bundle adjustment into its map when it is due at the frame
+        at ``timestamp`` (after ``flush``, which writes what is pending). Returns the (4, 4)
+        correction of keyframe ``ref``'s pose (new times the inverse of old: a pose tracked
+        from it follows), the identity without ``ref``; None when nothing was written."""
+        pending = self.pending
+        if pending is None or timestamp + 1e-6 < pending.due:
+            return None
+        self.pending = None
+        flush()
+        t0 = time.perf_counter()
+        stats, moves = finish_global_adjustment(pending, self.config.backend.helper_timeout_s)
+        pending.record["global_ba"] = {**stats, "ms": round((time.perf_counter() - t0) * 1e3, 1)}
+        return moves.get(ref.id, np.eye(4)) if ref is not None else np.eye(4)
+
+    def close(self) -> None:
+        """Let go of the global bundle adjustment's helper process (written or not, a pending
+        adjustment is dropped: call :meth:`land` first)."""
+        if self._helper is not None:
+            self._helper.release()
+        self._helper = None
 
     def relocalize(
         self, tracker: Tracker, the_map: Map, kps: Keypoints, uv: np.ndarray
@@ -234,13 +267,17 @@ class Atlas:
         old = self.places.group_points(match.match)
         at = np.searchsorted(old.ids, match.match_ids)
         the_map.fuse(match.query, match.query_kp, match.match_ids, old.xyz[at])
-        gba = {}
-        if self.config.loop.global_ba_iterations > 0:  # the recognized keyframe and the next fixed
-            fixed = {match.match.id, kfs[min(m + 1, len(kfs) - 1)].id}
-            gba = global_adjustment(the_map, self.K, self.config, fixed)
         shift = float(np.linalg.norm(result.S_world_cam[q][:3, 3] - S0[q][:3, 3]))
         record = _record(match, frame_index, scales[match.query.id])
-        record.update(shift=round(shift, 6), global_ba=gba)
+        record.update(shift=round(shift, 6), global_ba={})
+        loop = self.config.loop
+        if loop.global_ba_iterations > 0:  # the recognized keyframe and the next fixed
+            fixed = {match.match.id, kfs[min(m + 1, len(kfs) - 1)].id}
+            due = match.query.timestamp + loop.global_ba_delay_s
+            helper = self._helper if loop.global_ba_delay_s > 0 else None
+            self.pending = start_global_adjustment(
+                the_map, self.K, self.config, fixed, helper, due, record
+            )
         self.loops.append(record)
         log.info(
             "frame %d: loop closed with keyframe %d (frame %d), %d inliers, moved %.3f, scale %.3f",
@@ -291,3 +328,18 @@ def _record(match: PlaceMatch, frame_index: int, scale: float) -> dict:
         "matches_by_projection": int(match.n_projected),
         "scale": round(float(scale), 6),
     }
+
+
+def _global_helper(config: VOConfig):
+    """The helper process a loop's global BA goes to, acquired (see :meth:`Atlas.close`), or
+    None: it is written at once, or the odometry runs single-threaded (as the ablations do)."""
+    loop, backend = config.loop, config.backend
+    if not (loop.enabled and loop.global_ba_delay_s > 0 and loop.global_ba_iterations > 0):
+        return None
+    if not (backend.helper_process and config.features.frontend_thread):
+        return None
+    from .backend.helper import shared_helper
+
+    helper = shared_helper("global")
+    helper.acquire()
+    return helper

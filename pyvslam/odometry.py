@@ -20,6 +20,7 @@ adjustment corrections carry over to them in :meth:`VisualOdometry.trajectory`.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 from typing import Self
@@ -127,12 +128,8 @@ class VisualOdometry:
         self._starter = MapInitializer(self.K, self.config, seed)
         self.map: Map | None = None
         self.atlas = Atlas(self.K, self.config, size, seed)  # every map; its breaks, loops, merges
-        self.breaks, self.loops, self.merges = (
-            self.atlas.breaks,
-            self.atlas.loops,
-            self.atlas.merges,
-        )
-        self.losses = self.atlas.losses
+        a = self.atlas
+        self.breaks, self.loops, self.merges, self.losses = a.breaks, a.loops, a.merges, a.losses
         self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
         self.counts.update(relocalizations=0, reinitializations=0, loops=0, merges=0)
         self._poses = self.atlas.poses
@@ -218,12 +215,13 @@ class VisualOdometry:
 
     # ---- tracking -----------------------------------------------------------------------
     def _track(self, frame: Frame, kps: Keypoints, uv: np.ndarray, timings: dict) -> _Outcome:
-        the_map = self.map
-        merge_ms = 0.0
+        the_map, t0 = self.map, time.perf_counter()
         if self.mapper.due(frame.timestamp):  # the last keyframe's window, optimized meanwhile
-            t0 = time.perf_counter()
             self._write_pending()
-            merge_ms = ms_since(t0)
+        moved = self.atlas.land(frame.timestamp, self._apply_last_window, self._ref_kf)
+        if moved is not None:  # a loop's global bundle adjustment: the last pose follows
+            self.motion.moved(self.motion.T_cw_last @ invert(moved))
+        merge_ms = ms_since(t0)
         t0 = time.perf_counter()
         res = self._last_track = self._track_pose(the_map, kps, uv)
         timings["track"] = ms_since(t0)
@@ -286,6 +284,7 @@ class VisualOdometry:
             self.atlas.end_loss(self._last_index + 1, "sequence ended", self._lost)
         self._finished = True
         self._apply_last_window()
+        self.atlas.land(math.inf, self._apply_last_window)
 
     def _apply_last_window(self) -> None:
         if self.mapper.pending and self.map is not None:
@@ -300,6 +299,7 @@ class VisualOdometry:
         ``with VisualOdometry(...) as vo:`` calls it at the end of the block."""
         self.finish()
         self.mapper.close()
+        self.atlas.close()
 
     def __enter__(self) -> Self:
         return self
@@ -313,6 +313,7 @@ class VisualOdometry:
             self.counts["reinitializations"] += 1
             self.atlas.start_over(frame.index, self._lost - 1)
             self._apply_last_window()  # the old map's last window, before the map is let go
+            self.atlas.land(math.inf, self._apply_last_window)
             self._starter.anchor = invert(self.motion.T_cw_last)
             self._starter.reset()
             self.map, self._lost, self._tries = None, 0, 0

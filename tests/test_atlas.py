@@ -134,3 +134,64 @@ def test_a_fused_keyframe_sees_the_old_points_instead_of_its_own():
     np.testing.assert_array_equal(m.xyz[ids[0][:2]], np.full((2, 3), 7.0))
     assert not m.alive[ids[3][:2]].any()  # its own two, seen by it alone, are gone
     assert m.alive[ids[3][2:]].all() and m.generation > g
+
+
+class _Answered:
+    """A helper that has already optimized the window: ``collect`` gives ``res``."""
+
+    def __init__(self, res):
+        self.res = res
+
+    def collect(self, ticket, timeout_s=None):
+        return self.res
+
+
+def test_a_late_global_adjustment_moves_what_was_made_meanwhile_with_its_parent():
+    from types import SimpleNamespace
+
+    from pyvslam.loop.global_ba import PendingAdjustment, finish_global_adjustment
+
+    m, ids = _map_with_points()
+    n = ids.shape[1]
+    # the snapshot: keyframes 0 (fixed), 1, 2; the points of keyframe 2; one observation each
+    in_window = [m.keyframes[k] for k in (0, 1, 2)]
+    window = SimpleNamespace(
+        keyframes=in_window,
+        point_ids=ids[2],
+        obs_kf=np.full(n, 2),
+        obs_kp=np.arange(n),
+        problem=SimpleNamespace(fixed=np.array([True, False, False]), obs_point=np.arange(n)),
+    )
+    G1, G2 = _pose(1.5), _pose(2.0, 10.0)  # what the optimization made of keyframes 1 and 2
+    P = m.xyz[ids[2]] + 0.25
+    res = SimpleNamespace(
+        T_world_cam=np.stack([in_window[0].T_world_cam, G1, G2]),
+        points_xyz=P,
+        point_valid=np.ones(n, bool),
+        obs_outlier=np.zeros(n, bool),
+        initial_error=2.0,
+        final_error=1.0,
+    )
+    # meanwhile: keyframe 4, tracked from keyframe 2 (sees its points), with a point of its own
+    kps = _kps(n, 4)
+    kf4 = m.add_keyframe(4, 4.0, _pose(4.0, 5.0), kps, kps.points_xy.astype(np.float64), ids[2])
+    (new_point,) = m.add_points(
+        np.array([[4.0, 0.0, 5.0]]), np.zeros((1, 32), np.uint8), kf4.id, n_obs=0
+    )
+    before = {kf.id: kf.T_world_cam.copy() for kf in m.keyframes}
+    xyz0 = m.xyz.copy()
+    pending = PendingAdjustment(m, window, [0, 1, 2], 0, _Answered(res), 3.0, {})
+    stats, moves = finish_global_adjustment(pending)
+
+    np.testing.assert_array_equal(m.keyframes[0].T_world_cam, before[0])  # held fixed
+    np.testing.assert_allclose(m.keyframes[1].T_world_cam, G1, atol=1e-12)
+    np.testing.assert_allclose(m.keyframes[2].T_world_cam, G2, atol=1e-12)
+    np.testing.assert_array_equal(m.keyframes[3].T_world_cam, before[3])  # no parent moved
+    moved = G2 @ invert(before[2])  # keyframe 4 follows its parent, keyframe 2
+    np.testing.assert_allclose(kf4.T_world_cam, moved @ before[kf4.id], atol=1e-12)
+    np.testing.assert_allclose(moves[kf4.id], moved, atol=1e-12)
+    np.testing.assert_allclose(m.xyz[ids[2]], P)  # optimized points take the new values
+    G1_move = G1 @ invert(before[1])  # keyframe 1's points move with it
+    np.testing.assert_allclose(m.xyz[ids[1]], transform(G1_move, xyz0[ids[1]]), atol=1e-12)
+    np.testing.assert_allclose(m.xyz[new_point], transform(moved, xyz0[None, new_point])[0])
+    assert stats["keyframes"] == 3 and stats["points"] == n

@@ -24,12 +24,20 @@ def loop_drive(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def runs(loop_drive, tmp_path_factory):
-    def go(loop: bool, rrd=None):
-        config = {"loop.enabled": loop}
+    def go(loop: bool, rrd=None, **sets):
+        config = {"loop.enabled": loop, **sets}
         return pyvslam.run(str(loop_drive), config=config, seed=0, write=False, rrd=rrd)
 
     rrd = tmp_path_factory.mktemp("rrd") / "loop.rrd" if _has_rerun() else None
-    return {"on": go(True), "off": go(False), "again": go(True, rrd), "rrd": rrd}
+    return {
+        "on": go(True),
+        "off": go(False),
+        "again": go(True, rrd),
+        "rrd": rrd,
+        # the global bundle adjustment made here when it lands, not in the helper meanwhile
+        "here": go(True, **{"backend.helper_process": False}),
+        "at_once": go(True, **{"loop.global_ba_delay_s": 0.0}),
+    }
 
 
 def test_the_loop_is_closed_once_where_the_drive_passes_its_start(runs):
@@ -55,10 +63,27 @@ def test_a_run_with_loop_closing_repeats_bit_for_bit(runs):
     np.testing.assert_array_equal(a.timestamps, b.timestamps)
     np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
 
-    def what(loops):  # all but the milliseconds it took
-        return [{k: v for k, v in loop.items() if k != "ms"} for loop in loops]
+    def what(loops):  # all but the milliseconds the corrections took
+        return [
+            {k: v for k, v in loop.items() if k != "ms"}
+            | {"global_ba": {k: v for k, v in loop["global_ba"].items() if k != "ms"}}
+            for loop in loops
+        ]
 
     assert what(runs["on"].loops) == what(runs["again"].loops)
+
+
+def test_the_global_adjustment_lands_the_same_from_the_helper_or_from_here(runs):
+    a, b = runs["on"].trajectory, runs["here"].trajectory
+    np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
+    assert runs["on"].loops[0]["global_ba"]["points"] > 1000  # it was made, and written
+
+
+def test_a_global_adjustment_written_at_once_closes_the_loop_as_well(runs):
+    at_once, later = runs["at_once"], runs["on"]
+    assert len(at_once.loops) == 1 and at_once.loops[0]["global_ba"]["points"] > 1000
+    assert at_once.ate.rmse <= 0.5 * runs["off"].ate.rmse, at_once.ate.rmse
+    assert later.loops[0]["frame"] == at_once.loops[0]["frame"]
 
 
 def test_the_recording_shows_the_loop(runs):

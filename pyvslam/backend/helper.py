@@ -255,7 +255,7 @@ _BOOT = (
     "from pyvslam.backend.helper import _serve; _serve(int(sys.argv[2]))"
 )
 
-_shared: BundleAdjustHelper | None = None
+_shared: dict[str, BundleAdjustHelper] = {}
 _shared_lock = threading.Lock()
 
 
@@ -268,15 +268,16 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
-def shared_helper() -> BundleAdjustHelper:
-    """The process's helper, started on first use and stopped at exit."""
-    global _shared
+def shared_helper(name: str = "window") -> BundleAdjustHelper:
+    """The process's helper called ``name``, started on first use and stopped at exit: the
+    local windows go to ``"window"``, a loop's global bundle adjustment to ``"global"`` (a
+    second process, so that the windows never wait behind it)."""
     with _shared_lock:
-        if _shared is None:
-            _shared = BundleAdjustHelper()
-            atexit.register(_shared.close)
-        _shared.start()
-        return _shared
+        if name not in _shared:
+            _shared[name] = BundleAdjustHelper()
+            atexit.register(_shared[name].close)
+        _shared[name].start()
+        return _shared[name]
 
 
 class _Collect(logging.Handler):

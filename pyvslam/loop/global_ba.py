@@ -6,6 +6,15 @@ against the pixels, as ORB-SLAM does after a loop. Keyframes that still hold obs
 them; keyframes released from the local map give their landmarks (the pixels at which they saw
 their points, :class:`~pyvslam.mapping.map.Landmarks`). Two keyframes are held fixed, the
 recognized one and the one after it: the gauge and the monocular scale.
+
+It takes seconds, so it does not stop the tracking (ORB-SLAM runs it in its own thread): the
+problem is built at the loop (:func:`start_global_adjustment`), optimized in a helper process
+while the next frames are tracked and mapped, and written into the map at a frame fixed by the
+sequence's own time (``loop.global_ba_delay_s``, :func:`finish_global_adjustment`), so a run
+repeats bit for bit however fast the helper was. The map went on meanwhile; the write is the
+one ORB-SLAM makes after its global BA: the optimized keyframes and points take the new
+values, a keyframe made since follows its parent in the spanning tree, and a point made since
+follows the keyframe that made it.
 """
 
 from __future__ import annotations
@@ -13,13 +22,17 @@ from __future__ import annotations
 import dataclasses
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..backend.window import build_window, solve_window
+from ..backend.window import Window, build_window
 from ..config import VOConfig
-from ..geometry import orthonormalize
+from ..geometry import invert, orthonormalize
 from ..mapping.map import Keyframe, Map
+
+if TYPE_CHECKING:
+    from ..backend.helper import BundleAdjustHelper
 
 log = logging.getLogger(__name__)
 
@@ -47,37 +60,103 @@ def _view(kf: Keyframe):
     return _View(kf.id, kf.T_world_cam, a.point_ids, a.uv, _Octaves(a.octaves))
 
 
-def global_adjustment(the_map: Map, K: np.ndarray, config: VOConfig, fixed: set[int]) -> dict:
-    """Optimize every keyframe of ``the_map`` (but those in ``fixed``, ids) and every point they
-    see; outlier observations of keyframes holding data are removed. Returns what it did."""
+@dataclass
+class PendingAdjustment:
+    """A global bundle adjustment out in the helper (or to be made here when it lands).
+
+    Attributes:
+        the_map: the map it was built from and is written into.
+        window: the problem as the map stood at the loop; ids: its keyframes' ids, in order.
+        ticket: the helper's ticket (None: optimized here when it lands); helper: which one.
+        due: the sequence time (seconds) of the first frame it is written before.
+        record: the loop's record in ``run.json``, which gets ``global_ba`` when it lands.
+    """
+
+    the_map: Map
+    window: Window
+    ids: list[int]
+    ticket: int | None
+    helper: BundleAdjustHelper | None
+    due: float
+    record: dict
+
+
+def start_global_adjustment(
+    the_map: Map,
+    K: np.ndarray,
+    config: VOConfig,
+    fixed: set[int],
+    helper: BundleAdjustHelper | None,
+    due: float,
+    record: dict,
+) -> PendingAdjustment | None:
+    """The problem of every keyframe of ``the_map`` (but those in ``fixed``, ids, held) and
+    every point they see, sent to ``helper`` when there is one and it takes it; None when
+    there is nothing to optimize."""
     kfs = [kf for kf in the_map.keyframes if kf.has_data or kf.archive is not None]
-    views = [_view(kf) for kf in kfs]
     is_fixed = np.array([kf.id in fixed for kf in kfs])
     backend = dataclasses.replace(config.backend, iterations=config.loop.global_ba_iterations)
     scale = config.features.scale_factor
+    views = [_view(kf) for kf in kfs]
     window = build_window(views, is_fixed, the_map.xyz, the_map.generation, K, backend, scale)
     if window is None:
-        return {}
-    res = solve_window(window)
-    poses = {
-        kf.id: orthonormalize(res.T_world_cam[i]) for i, kf in enumerate(kfs) if not is_fixed[i]
+        return None
+    ticket = helper.submit(window.problem, **window.options) if helper is not None else None
+    return PendingAdjustment(the_map, window, [kf.id for kf in kfs], ticket, helper, due, record)
+
+
+def finish_global_adjustment(
+    pending: PendingAdjustment, timeout_s: float | None = None
+) -> tuple[dict, dict[int, np.ndarray]]:
+    """Write a global bundle adjustment into its map as the map is now (waiting for the helper
+    at most ``timeout_s``). Returns what it did and each keyframe's correction (id -> (4, 4)
+    new pose times the inverse of the pose before)."""
+    from ..backend.bundle_adjustment import bundle_adjust
+
+    the_map, window, helper = pending.the_map, pending.window, pending.helper
+    res = (
+        helper.collect(pending.ticket, timeout_s) if helper and pending.ticket is not None else None
+    )
+    if res is None:  # no helper took it, or it failed: the same optimization, here
+        res = bundle_adjust(window.problem, **window.options)
+    by_id = {kf.id: kf for kf in the_map.keyframes}
+    before = {k: kf.T_world_cam.copy() for k, kf in by_id.items()}
+    after = {
+        k: orthonormalize(res.T_world_cam[i])
+        for i, k in enumerate(pending.ids)
+        if k in by_id and not window.problem.fixed[i]
     }
-    outlier = res.obs_outlier
-    outliers = [
-        (kf, window.obs_kp[outlier & (window.obs_kf == i)])
-        for i, kf in enumerate(kfs)
-        if kf.has_data
-    ]
-    valid = res.point_valid
+    in_window, parent = set(pending.ids), the_map.covisibility().parent
+    for k in sorted(by_id):  # parents before children: a parent is an older keyframe
+        if k not in after:
+            p = parent.get(k) if k not in in_window else None
+            move = after[p] @ invert(before[p]) if p in after else np.eye(4)
+            after[k] = orthonormalize(move @ before[k])
+    the_map.correct(before, after)
+    valid = res.point_valid & the_map.alive[window.point_ids]
+    # what kept its point since is removed where the optimization found it an outlier
+    obs_ids = window.point_ids[window.problem.obs_point]
+    outliers = []
+    for i, view in enumerate(window.keyframes):
+        kf = by_id.get(view.id)
+        if kf is not None and kf.has_data:
+            kp = window.obs_kp[res.obs_outlier & (window.obs_kf == i)]
+            same = kf.point_ids[kp] == obs_ids[res.obs_outlier & (window.obs_kf == i)]
+            outliers.append((kf, kp[same]))
+    archived = {k: after[k] for k in in_window if k in by_id and by_id[k].archive is not None}
     the_map.apply_adjustment(
-        window.generation, poses, window.point_ids[valid], res.points_xyz[valid], outliers
+        the_map.generation,
+        archived,
+        window.point_ids[valid],
+        res.points_xyz[valid],
+        outliers,
     )
     stats = {
-        "keyframes": len(kfs),
+        "keyframes": len(pending.ids),
         "points": int(valid.sum()),
         "observations": len(window.obs_kf),
         "error_before": float(res.initial_error),
         "error_after": float(res.final_error),
     }
     log.debug("global BA: %s", stats)
-    return stats
+    return stats, {k: after[k] @ invert(before[k]) for k in before}
