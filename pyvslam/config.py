@@ -139,6 +139,10 @@ class MappingConfig:
 
     keyframe_min_frames: int = num(1, 0, COUNT)
     keyframe_max_frames: int = num(10, 1, COUNT)
+    # frames after a frame found again (after a loss, or at an old place) before the next
+    # keyframe (ORB-SLAM waits a second's frames): they track against the map that knew the
+    # place, not against a keyframe made from the first, uncertain pose
+    relocalized_pause_frames: int = num(30, 0, COUNT)
     keyframe_tracked_ratio: float = num(0.8, 0.0, 1.0, lo_open=True)
     # fewer tracked points: a keyframe now (60 lost KITTI 06, 3/11 seeds)
     keyframe_min_inliers: int = num(80, 0, COUNT)

@@ -116,8 +116,7 @@ class VisualOdometry:
         self.config = resolve_config(config)  # the same kinds of config run() accepts
         check_camera_fits(camera, self.config)
         self.seed = check_seed(seed)
-        self._last_time: float | None = None  # of the last frame processed: time runs forward
-        self._last_index = -1
+        self._last_time, self._last_index = None, -1  # of the last frame: time runs forward
         self._finished = False
         self.K = camera.K
         self.front_end = FrontEnd(camera, self.config.features, keypoint_filter, record_keypoints)
@@ -233,6 +232,8 @@ class VisualOdometry:
         if found_again:
             self.counts["relocalizations"] += 1
             self.atlas.end_loss(frame.index, "relocalized", self._lost)
+            if self.config.mapping.relocalized_pause_frames:
+                self._frames_since_kf = -1 - self.config.mapping.relocalized_pause_frames
         # a PnP fallback's motion too: the latest motion is the best prediction (ORB-SLAM)
         self.motion.tracked(T_cw, PreviousFrame(uv, kps.descriptors, T_cw), not found_again)
         self._last_ids, self._lost, self._tries = res.point_ids, 0, 0
@@ -295,8 +296,7 @@ class VisualOdometry:
         self.motion.T_cw_last = invert(T_wc)
 
     def close(self) -> None:
-        """Write the last window and let go of the helper process; the results stay readable.
-        ``with VisualOdometry(...) as vo:`` calls it at the end of the block."""
+        """Write what is pending, let go of the helper processes (``with`` calls it at the end)."""
         self.finish()
         self.mapper.close()
         self.atlas.close()

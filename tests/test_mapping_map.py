@@ -115,6 +115,9 @@ def test_keyframe_rules():
     assert need_keyframe(500, 550, 10, cfg)  # too long since the last one
     assert need_keyframe(50, 55, 2, cfg)  # too few points tracked at all
     assert not need_keyframe(10, 550, 0, cfg)
+    # just found again (negative: relocalized_pause_frames): only too few points make one
+    assert not need_keyframe(400, 550, -3, cfg)
+    assert need_keyframe(50, 550, -3, cfg)
 
 
 def test_culling_removes_young_points_rarely_found():

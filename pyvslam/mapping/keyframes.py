@@ -30,8 +30,11 @@ def need_keyframe(
     Args:
         n_inliers: points tracked in the current frame.
         n_ref_tracked: points of the reference keyframe (see :func:`reference_tracked`).
-        frames_since: frames since the last keyframe.
+        frames_since: frames since the last keyframe; negative just after a frame found again
+            (``relocalized_pause_frames``): then only a frame tracking too few points is one.
     """
+    if frames_since < 0:
+        return n_inliers < config.keyframe_min_inliers
     if frames_since < config.keyframe_min_frames:
         return False
     if frames_since >= config.keyframe_max_frames:
