@@ -12,8 +12,8 @@ place recognizer (:mod:`pyvslam.loop.closing`) finds:
   scaled into the earlier map's world by the similarity between the two keyframes, and its
   break is marked merged, so the two maps' frames are one trajectory from then on.
 
-A loop's global bundle adjustment follows its pose graph a few seconds of the sequence later
-(``loop.global_ba_delay_s``), optimized meanwhile in a helper process
+A loop's global bundle adjustment follows its pose graph some frames later
+(``loop.global_ba_delay_frames``), optimized meanwhile in a helper process
 (:mod:`pyvslam.loop.global_ba`), so the tracking does not wait for it.
 
 Frame poses are kept relative to a keyframe (:class:`PoseRecord`), so a correction of the
@@ -159,16 +159,16 @@ class Atlas:
         flush()
         self.land(math.inf, flush)  # an earlier loop's global BA first
         fix = self.apply(match, the_map, frame_index)
-        self.land(kf.timestamp, flush)  # at once when loop.global_ba_delay_s is 0
+        self.land(frame_index, flush)  # at once when loop.global_ba_delay_frames is 0
         return fix
 
-    def land(self, timestamp: float, flush: Callable[[], None], ref: Keyframe | None = None):
-        """Write the pending global bundle adjustment into its map when it is due at the frame
-        at ``timestamp`` (after ``flush``, which writes what is pending). Returns the (4, 4)
+    def land(self, frame_index: float, flush: Callable[[], None], ref: Keyframe | None = None):
+        """Write the pending global bundle adjustment into its map when it is due at frame
+        ``frame_index`` (after ``flush``, which writes what is pending). Returns the (4, 4)
         correction of keyframe ``ref``'s pose (new times the inverse of old: a pose tracked
         from it follows), the identity without ``ref``; None when nothing was written."""
         pending = self.pending
-        if pending is None or timestamp + 1e-6 < pending.due:
+        if pending is None or frame_index < pending.due:
             return None
         self.pending = None
         flush()
@@ -273,8 +273,8 @@ class Atlas:
         loop = self.config.loop
         if loop.global_ba_iterations > 0:  # the recognized keyframe and the next fixed
             fixed = {match.match.id, kfs[min(m + 1, len(kfs) - 1)].id}
-            due = match.query.timestamp + loop.global_ba_delay_s
-            helper = self._helper if loop.global_ba_delay_s > 0 else None
+            due = frame_index + loop.global_ba_delay_frames
+            helper = self._helper if loop.global_ba_delay_frames > 0 else None
             self.pending = start_global_adjustment(
                 the_map, self.K, self.config, fixed, helper, due, record
             )
@@ -334,7 +334,7 @@ def _global_helper(config: VOConfig):
     """The helper process a loop's global BA goes to, acquired (see :meth:`Atlas.close`), or
     None: it is written at once, or the odometry runs single-threaded (as the ablations do)."""
     loop, backend = config.loop, config.backend
-    if not (loop.enabled and loop.global_ba_delay_s > 0 and loop.global_ba_iterations > 0):
+    if not (loop.enabled and loop.global_ba_delay_frames > 0 and loop.global_ba_iterations > 0):
         return None
     if not (backend.helper_process and config.features.frontend_thread):
         return None

@@ -219,9 +219,10 @@ class LoopConfig:
     # Levenberg-Marquardt iterations of the global bundle adjustment after a loop's pose
     # graph (every keyframe, every point); 0: none
     global_ba_iterations: int = num(10, 0, 1000)
-    # the global bundle adjustment is written this many seconds of the sequence after its loop
-    # (optimized meanwhile in a helper process, the tracking going on); 0: at once, in-process
-    global_ba_delay_s: float = num(3.0, 0.0, 1e6)
+    # the global bundle adjustment is written this many frames after its loop (optimized
+    # meanwhile in a helper process, the tracking going on: frames, since what the helper
+    # overlaps is the tracking's own time per frame); 0: at once, in-process
+    global_ba_delay_frames: int = num(30, 0, COUNT)
 
 
 @dataclasses.dataclass(frozen=True)

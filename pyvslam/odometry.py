@@ -217,7 +217,7 @@ class VisualOdometry:
         the_map, t0 = self.map, time.perf_counter()
         if self.mapper.due(frame.timestamp):  # the last keyframe's window, optimized meanwhile
             self._write_pending()
-        moved = self.atlas.land(frame.timestamp, self._apply_last_window, self._ref_kf)
+        moved = self.atlas.land(frame.index, self._apply_last_window, self._ref_kf)
         if moved is not None:  # a loop's global bundle adjustment: the last pose follows
             self.motion.moved(self.motion.T_cw_last @ invert(moved))
         merge_ms = ms_since(t0)

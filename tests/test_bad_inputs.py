@@ -164,7 +164,7 @@ def numeric_keys():
 
 def test_nan_and_inf_are_refused_for_every_float_key():
     floats = [key for key, _, value in numeric_keys() if isinstance(value, float)]
-    assert len(floats) == 25
+    assert len(floats) == 24
     for key in floats:
         with pytest.raises(ConfigError, match="NaN"):
             cfg.override(cfg.VOConfig(), {key: "nan"})

@@ -36,7 +36,7 @@ def runs(loop_drive, tmp_path_factory):
         "rrd": rrd,
         # the global bundle adjustment made here when it lands, not in the helper meanwhile
         "here": go(True, **{"backend.helper_process": False}),
-        "at_once": go(True, **{"loop.global_ba_delay_s": 0.0}),
+        "at_once": go(True, **{"loop.global_ba_delay_frames": 0}),
     }
 
 

@@ -10,7 +10,7 @@ recognized one and the one after it: the gauge and the monocular scale.
 It takes seconds, so it does not stop the tracking (ORB-SLAM runs it in its own thread): the
 problem is built at the loop (:func:`start_global_adjustment`), optimized in a helper process
 while the next frames are tracked and mapped, and written into the map at a frame fixed by the
-sequence's own time (``loop.global_ba_delay_s``, :func:`finish_global_adjustment`), so a run
+sequence (``loop.global_ba_delay_frames`` later, :func:`finish_global_adjustment`), so a run
 repeats bit for bit however fast the helper was. The map went on meanwhile; the write is the
 one ORB-SLAM makes after its global BA: the optimized keyframes and points take the new
 values, a keyframe made since follows its parent in the spanning tree, and a point made since
@@ -68,7 +68,7 @@ class PendingAdjustment:
         the_map: the map it was built from and is written into.
         window: the problem as the map stood at the loop; ids: its keyframes' ids, in order.
         ticket: the helper's ticket (None: optimized here when it lands); helper: which one.
-        due: the sequence time (seconds) of the first frame it is written before.
+        due: the index of the first frame it is written before.
         record: the loop's record in ``run.json``, which gets ``global_ba`` when it lands.
     """
 
@@ -77,7 +77,7 @@ class PendingAdjustment:
     ids: list[int]
     ticket: int | None
     helper: BundleAdjustHelper | None
-    due: float
+    due: int
     record: dict
 
 
