@@ -215,12 +215,12 @@ class VisualOdometry:
     # ---- tracking -----------------------------------------------------------------------
     def _track(self, frame: Frame, kps: Keypoints, uv: np.ndarray, timings: dict) -> _Outcome:
         the_map, t0 = self.map, time.perf_counter()
-        if self.mapper.due(frame.timestamp):  # the last keyframe's window, optimized meanwhile
+        if due := self.mapper.due(frame.timestamp):  # the last window, optimized meanwhile
             self._write_pending()
         moved = self.atlas.land(frame.index, self._apply_last_window, self._ref_kf)
         if moved is not None:  # a loop's global bundle adjustment: the last pose follows
             self.motion.moved(self.motion.T_cw_last @ invert(moved))
-        merge_ms = ms_since(t0)
+        merge_ms = ms_since(t0) if due or moved is not None else 0.0
         t0 = time.perf_counter()
         res = self._last_track = self._track_pose(the_map, kps, uv)
         timings["track"] = ms_since(t0)
