@@ -333,13 +333,13 @@ def _record(match: PlaceMatch, frame_index: int, scale: float) -> dict:
 def _global_helper(config: VOConfig):
     """The helper process a loop's global BA goes to, acquired (see :meth:`Atlas.close`), or
     None: it is written at once, or the odometry runs single-threaded (as the ablations do)."""
-    loop, backend = config.loop, config.backend
+    from .backend.helper import helper_pays, shared_helper
+
+    loop = config.loop
     if not (loop.enabled and loop.global_ba_delay_frames > 0 and loop.global_ba_iterations > 0):
         return None
-    if not (backend.helper_process and config.features.frontend_thread):
+    if not helper_pays(config):
         return None
-    from .backend.helper import shared_helper
-
     helper = shared_helper("global")
     helper.acquire()
     return helper

@@ -340,13 +340,10 @@ class VisualOdometry:
 
 
 def _helper_for(config: VOConfig):
-    """The getter of the helper process bundle adjustment runs in, or None (in-process): it
-    pays only while a front-end thread would otherwise wait for gtsam (which holds the GIL)."""
-    if config.backend.helper_process and config.features.frontend_thread:
-        from .backend.helper import shared_helper
+    """The getter of the helper process bundle adjustment runs in, or None (in-process)."""
+    from .backend.helper import helper_pays, shared_helper
 
-        return shared_helper  # started on the first window
-    return None
+    return shared_helper if helper_pays(config) else None  # started on the first window
 
 
 def keypoint_detail(prep: PreparedFrame, track: TrackResult | None, kfs: list) -> KeypointDetail:

@@ -180,7 +180,7 @@ def test_a_late_global_adjustment_moves_what_was_made_meanwhile_with_its_parent(
     )
     before = {kf.id: kf.T_world_cam.copy() for kf in m.keyframes}
     xyz0 = m.xyz.copy()
-    pending = PendingAdjustment(m, window, [0, 1, 2], 0, _Answered(res), 3.0, {})
+    pending = PendingAdjustment(m, window, 0, _Answered(res), 3, {})
     stats, moves = finish_global_adjustment(pending)
 
     np.testing.assert_array_equal(m.keyframes[0].T_world_cam, before[0])  # held fixed

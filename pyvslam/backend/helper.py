@@ -268,6 +268,13 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
+def helper_pays(config: Any) -> bool:
+    """Whether optimizing in a helper process pays for a run with ``config`` (a VOConfig): only
+    while a front-end thread would otherwise wait for gtsam, which holds the GIL
+    (``backend.helper_process`` and ``features.frontend_thread``)."""
+    return bool(config.backend.helper_process and config.features.frontend_thread)
+
+
 def shared_helper(name: str = "window") -> BundleAdjustHelper:
     """The process's helper called ``name``, started on first use and stopped at exit: the
     local windows go to ``"window"``, a loop's global bundle adjustment to ``"global"`` (a

@@ -66,7 +66,7 @@ class PendingAdjustment:
 
     Attributes:
         the_map: the map it was built from and is written into.
-        window: the problem as the map stood at the loop; ids: its keyframes' ids, in order.
+        window: the problem as the map stood at the loop (its keyframes in order).
         ticket: the helper's ticket (None: optimized here when it lands); helper: which one.
         due: the index of the first frame it is written before.
         record: the loop's record in ``run.json``, which gets ``global_ba`` when it lands.
@@ -74,7 +74,6 @@ class PendingAdjustment:
 
     the_map: Map
     window: Window
-    ids: list[int]
     ticket: int | None
     helper: BundleAdjustHelper | None
     due: int
@@ -87,7 +86,7 @@ def start_global_adjustment(
     config: VOConfig,
     fixed: set[int],
     helper: BundleAdjustHelper | None,
-    due: float,
+    due: int,
     record: dict,
 ) -> PendingAdjustment | None:
     """The problem of every keyframe of ``the_map`` (but those in ``fixed``, ids, held) and
@@ -102,7 +101,7 @@ def start_global_adjustment(
     if window is None:
         return None
     ticket = helper.submit(window.problem, **window.options) if helper is not None else None
-    return PendingAdjustment(the_map, window, [kf.id for kf in kfs], ticket, helper, due, record)
+    return PendingAdjustment(the_map, window, ticket, helper, due, record)
 
 
 def finish_global_adjustment(
@@ -119,14 +118,15 @@ def finish_global_adjustment(
     )
     if res is None:  # no helper took it, or it failed: the same optimization, here
         res = bundle_adjust(window.problem, **window.options)
+    ids = [view.id for view in window.keyframes]
     by_id = {kf.id: kf for kf in the_map.keyframes}
     before = {k: kf.T_world_cam.copy() for k, kf in by_id.items()}
     after = {
         k: orthonormalize(res.T_world_cam[i])
-        for i, k in enumerate(pending.ids)
+        for i, k in enumerate(ids)
         if k in by_id and not window.problem.fixed[i]
     }
-    in_window, parent = set(pending.ids), the_map.covisibility().parent
+    in_window, parent = set(ids), the_map.covisibility().parent
     for k in sorted(by_id):  # parents before children: a parent is an older keyframe
         if k not in after:
             p = parent.get(k) if k not in in_window else None
@@ -137,12 +137,12 @@ def finish_global_adjustment(
     # what kept its point since is removed where the optimization found it an outlier
     obs_ids = window.point_ids[window.problem.obs_point]
     outliers = []
-    for i, view in enumerate(window.keyframes):
-        kf = by_id.get(view.id)
+    for i, k in enumerate(ids):
+        kf = by_id.get(k)
         if kf is not None and kf.has_data:
-            kp = window.obs_kp[res.obs_outlier & (window.obs_kf == i)]
-            same = kf.point_ids[kp] == obs_ids[res.obs_outlier & (window.obs_kf == i)]
-            outliers.append((kf, kp[same]))
+            mine = res.obs_outlier & (window.obs_kf == i)
+            kp = window.obs_kp[mine]
+            outliers.append((kf, kp[kf.point_ids[kp] == obs_ids[mine]]))
     archived = {k: after[k] for k in in_window if k in by_id and by_id[k].archive is not None}
     the_map.apply_adjustment(
         the_map.generation,
@@ -152,7 +152,7 @@ def finish_global_adjustment(
         outliers,
     )
     stats = {
-        "keyframes": len(pending.ids),
+        "keyframes": len(ids),
         "points": int(valid.sum()),
         "observations": len(window.obs_kf),
         "error_before": float(res.initial_error),
