@@ -47,6 +47,7 @@ def _dataset(args: argparse.Namespace) -> int:
         l=args.l, th=args.th, n=args.n, every=args.every, grouping=args.grouping,
         val_fraction=args.val_fraction, seed=args.seed, n_features=args.n_features,
         max_boxes=args.max_boxes, max_iou=args.max_iou, tiles=args.tiles,
+        labels=args.labels, cell=args.cell, block=args.block, gap=args.gap,
     )
     print(json.dumps({"frames": summary.frames, "boxes": summary.boxes}))
     print(f"wrote {summary.root / 'data.yaml'}")
@@ -74,9 +75,10 @@ def _train(args: argparse.Namespace) -> int:
 
     result = train(args.data, model=args.model, epochs=args.epochs, imgsz=args.imgsz,
                    device=args.device, out=args.out, batch=args.batch, seed=args.seed,
-                   workers=args.workers, **_overrides(args.set))
+                   workers=args.workers, budget_hours=args.budget_hours, resume=args.resume,
+                   **_overrides(args.set))
     print(format_table([ClassMetrics(**r) for r in result["metrics"]]))
-    print(f"weights: {result['weights']}")
+    print(f"weights: {result['weights']} ({result['spent_s'] / 3600:.2f} h spent)")
     return 0
 
 
@@ -117,7 +119,15 @@ def register(subparsers) -> None:
                    help="keep a seeded greedy subset of boxes overlapping by at most this IoU")
     p.add_argument("--tiles", action="store_true",
                    help="write square tiles of each frame's short side (boxes stay large)")
+    p.add_argument("--labels", choices=("inliers", "regions"), default="inliers",
+                   help="inliers: a box per semantic patch (the paper); regions: boxes over "
+                   "areas of one class, from every keypoint's patch")
+    p.add_argument("--cell", type=int, default=32, help="region labels' cell side, pixels")
     p.add_argument("--val-fraction", type=float, default=0.2)
+    p.add_argument("--block", type=int, default=None,
+                   help="split by blocks of this many consecutive frames (default: by frame)")
+    p.add_argument("--gap", type=int, default=0,
+                   help="with --block: leave out training frames this close to a validation frame")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_dataset)
 
@@ -132,6 +142,10 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=0, help="dataloader workers")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other ultralytics train argument (time=1.4, close_mosaic=5 ...)")
+    p.add_argument("--budget-hours", type=float, default=None,
+                   help="stop when this much wall-clock time is spent in --out, resumed runs included")
+    p.add_argument("--resume", action="store_true",
+                   help="go on from --out's last checkpoint (after an interruption or a spent budget)")
     p.add_argument("--out", default="results/yolo_train", help="run folder")
     p.set_defaults(func=_train)
 

@@ -7,8 +7,12 @@ centred on its inlier and clipped to the image, labelled with its class. Two gro
   class-0 patches (no texture) are left out;
 - ``raw``: the raw GGCM-E counts 1..l as l classes (Table 1's "16 classes"); count 0 left out.
 
+Two kinds of labels: ``inliers``, the paper's (the boxes above), and ``regions``, boxes over
+areas of one class made from every keypoint's own patch (:mod:`semantic_filter.yolo_regions`).
+
 Frames are split 8:2 into train and validation *by frame*, never by patch, so no image is in
-both; the split is a seeded permutation, so the same inputs give the same dataset.
+both; or, better for video, by blocks of consecutive frames with a guard gap between the two
+sides (:func:`split_by_block`). Either split is seeded, so the same inputs give the same dataset.
 
 Layout written (the one ultralytics reads)::
 
@@ -19,6 +23,7 @@ Layout written (the one ultralytics reads)::
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import re
@@ -32,6 +37,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 GROUPINGS = ("eq11", "raw")
+LABELS = ("inliers", "regions")
 
 
 class DatasetBuildError(ValueError):
@@ -200,6 +206,50 @@ def split_by_frame(keys: Sequence[str], val_fraction: float = 0.2, seed: int = 0
     return {ordered[i] for i in order[:n_val]}
 
 
+def split_by_block(
+    frames: Sequence[tuple[str, int]],
+    val_fraction: float = 0.2,
+    block: int = 30,
+    gap: int = 5,
+    seed: int = 0,
+) -> tuple[set[tuple[str, int]], set[tuple[str, int]]]:
+    """A split by blocks of consecutive frames, sequence by sequence, with a guard gap.
+
+    Neighbouring frames of a video are nearly the same image: a split frame by frame puts a
+    near copy of each validation frame in training. Here each sequence's frames are grouped by
+    ``index // block``; in each sequence round(f * blocks) blocks (at least one when it has two
+    or more) go to validation, a seeded choice; and the training frames within ``gap`` frames
+    of a validation frame of the same sequence are left out of both splits.
+
+    Args:
+        frames: ``(sequence, frame index)`` pairs.
+
+    Returns:
+        ``(validation, left_out)``: sets of the given pairs; the rest is training.
+    """
+    if not 0 < val_fraction < 1:
+        raise DatasetBuildError(f"val_fraction={val_fraction}: expected a number in (0, 1)")
+    if block < 1 or gap < 0:
+        raise DatasetBuildError(f"block={block}, gap={gap}: expected block >= 1 and gap >= 0")
+    rng = np.random.default_rng(seed)
+    val: set[tuple[str, int]] = set()
+    left_out: set[tuple[str, int]] = set()
+    for clip in sorted({c for c, _ in frames}):
+        indices = np.array(sorted(i for c, i in frames if c == clip), dtype=np.int64)
+        blocks = np.unique(indices // block)
+        n_val = int(round(val_fraction * len(blocks)))
+        if len(blocks) >= 2:
+            n_val = min(max(n_val, 1), len(blocks) - 1)
+        chosen = rng.permutation(blocks)[:n_val]
+        in_val = np.isin(indices // block, chosen)
+        val |= {(clip, int(i)) for i in indices[in_val]}
+        held = indices[in_val]
+        for i in indices[~in_val]:
+            if held.size and np.abs(held - i).min() <= gap:
+                left_out.add((clip, int(i)))
+    return val, left_out
+
+
 @dataclass
 class DatasetSummary:
     """What :func:`build_dataset` wrote.
@@ -210,6 +260,7 @@ class DatasetSummary:
         frames: {"train": count, "val": count} of images.
         boxes: {"train": (C,) counts per class, "val": ...}.
         sources: sequence names, in the order given.
+        left_out: frames in neither split (the guard gap of :func:`split_by_block`).
     """
 
     root: Path
@@ -217,6 +268,7 @@ class DatasetSummary:
     frames: dict[str, int] = field(default_factory=lambda: {"train": 0, "val": 0})
     boxes: dict[str, list[int]] = field(default_factory=dict)
     sources: list[str] = field(default_factory=list)
+    left_out: int = 0
 
     def to_json(self) -> dict:
         return {
@@ -225,6 +277,7 @@ class DatasetSummary:
             "frames": self.frames,
             "boxes": self.boxes,
             "sources": self.sources,
+            "left_out": self.left_out,
         }
 
 
@@ -259,15 +312,25 @@ def write_data_yaml(root: Path, names: dict[int, str], extra: dict | None = None
     return path
 
 
-def _pieces(key: str, image: np.ndarray, rows: np.ndarray, tiles: bool):
-    """(name, image, rows) to write for one frame: the frame itself, or its square tiles."""
-    if not tiles:
-        yield key, image, rows
-        return
+def _pieces(key: str, image: np.ndarray, label, tiles: bool):
+    """(name, image, rows) to write for one frame: the frame itself, or its square tiles.
+
+    ``label(window)`` gives the rows of the window ``(x0, y0, w, h)``, in its own frame.
+    """
     h, w = image.shape[:2]
-    for j, tile in enumerate(square_tiles(w, h)):
-        x0, y0, side = tile
-        yield f"{key}_t{j}", image[y0 : y0 + side, x0 : x0 + side], tile_rows(rows, w, h, tile)
+    if not tiles:
+        yield key, image, label((0, 0, w, h))
+        return
+    for j, (x0, y0, side) in enumerate(square_tiles(w, h)):
+        yield f"{key}_t{j}", image[y0 : y0 + side, x0 : x0 + side], label((x0, y0, side, side))
+
+
+def _inlier_window(rows: np.ndarray, width: int, height: int, window) -> np.ndarray:
+    """The inlier boxes of a window: all of them for the whole image, else :func:`tile_rows`."""
+    x0, y0, w, h = window
+    if (x0, y0, w, h) == (0, 0, width, height):
+        return rows
+    return tile_rows(rows, width, height, (x0, y0, w))
 
 
 def _write_image(out: Path, split: str, name: str, image: np.ndarray, rows: np.ndarray) -> None:
@@ -280,6 +343,40 @@ def _collect(frames, collect, **params):
     if collect is None:
         from .patches import collect_patches as collect
     return collect(frames, **params)
+
+
+def _inlier_labels(frames, collect, grouping, n, max_iou, max_boxes, rng, **params):
+    """``{index: (image, label)}`` of the paper's labels: a box at each semantic patch."""
+    store: dict[int, np.ndarray] = {}
+    ps = _collect(_staged(frames, store), collect, n=n, **params)
+    ids = yolo_ids(ps.cls, ps.ggcm, grouping)
+    out = {}
+    for index in np.unique(ps.frame):
+        image = store[int(index)]
+        at = ps.frame == index
+        h, w = image.shape[:2]
+        labels = box_labels(ps.xy[at], ids[at], n, w, h)
+        labels = np.unique(labels, axis=0) if len(labels) else labels
+        if max_iou is not None:
+            labels = non_overlapping(labels, max_iou, rng)
+        rows = thin_boxes(labels, max_boxes, rng)
+        out[int(index)] = (image, functools.partial(_inlier_window, rows, w, h))
+    return out
+
+
+def _region_labels(frames, grouping, every, n, l, th, n_features, cell, extractor=None):
+    """``{index: (image, label)}`` of region labels (:mod:`semantic_filter.yolo_regions`)."""
+    from .yolo_regions import keypoint_classes, odometry_extractor, window_rows
+
+    extractor = extractor or odometry_extractor(n_features)
+    out = {}
+    for index, image in frames:
+        if int(index) % every:
+            continue
+        xy, ggcm, cls = keypoint_classes(image, extractor, n, l, th)
+        ids = yolo_ids(cls, ggcm, grouping)
+        out[int(index)] = (image, functools.partial(window_rows, xy, ids, cell=cell))
+    return out
 
 
 def build_dataset(
@@ -296,64 +393,83 @@ def build_dataset(
     max_boxes: int | None = None,
     max_iou: float | None = None,
     tiles: bool = False,
+    labels: str = "inliers",
+    cell: int = 32,
+    block: int | None = None,
+    gap: int = 0,
     collect=None,
+    extractor=None,
 ) -> DatasetSummary:
-    """Write a YOLO dataset from the semantic patches of some sequences.
+    """Write a YOLO dataset from the GGCM-E classes of some sequences.
 
     Args:
         sources: (name, frames) pairs; frames yields ``(index, (H, W) uint8 gray)``.
         out: a new or empty folder.
-        l, th, n, every, n_features: passed to ``semantic_filter.patches.collect_patches``.
+        l, th, n, every, n_features: patch and keypoint settings (``every``: every k-th frame).
         grouping: ``eq11`` (the paper's C classes) or ``raw`` (the l GGCM-E counts).
-        val_fraction, seed: the by-frame split (the seed also picks the capped boxes).
+        val_fraction, seed: the split (the seed also picks the capped boxes).
         max_boxes: at most this many boxes per frame (None: all); see :func:`thin_boxes`.
         max_iou: keep only a subset of boxes overlapping each other by at most this IoU
             (None: all); see :func:`non_overlapping`. Applied before ``max_boxes``.
         tiles: write each frame as the square tiles of :func:`square_tiles` (one image and
             label file per tile, ``<key>_t<j>``), all in the frame's split.
+        labels: ``inliers``, the paper's (a box at each semantic patch of
+            ``semantic_filter.patches.collect_patches``), or ``regions``, boxes over areas of one
+            class from every keypoint's patch (``semantic_filter.yolo_regions``, cells of
+            ``cell`` pixels; the inlier options ``max_iou`` and ``max_boxes`` do not apply).
+        block, gap: None splits frame by frame (:func:`split_by_frame`); a number splits each
+            sequence by blocks of that many frames and leaves out of training the frames within
+            ``gap`` of a validation frame (:func:`split_by_block`).
         collect: the patch collector (default ``collect_patches``), replaceable in tests.
+        extractor: the keypoint detector of region labels (default: the odometry's ORB).
 
     Returns:
         A :class:`DatasetSummary`; it is also written as ``OUT/summary.json``.
     """
+    if labels not in LABELS:
+        raise DatasetBuildError(f"labels={labels!r}: expected one of {LABELS}")
     out = Path(out)
     names = class_names(l, grouping)
     _prepare_out(out)
-    rows: dict[str, np.ndarray] = {}
-    images: dict[str, np.ndarray] = {}
+    framed: dict[tuple[str, int], tuple[np.ndarray, object]] = {}
     summary = DatasetSummary(root=out, names=names)
     rng = np.random.default_rng(seed)
     for name, frames in sources:
-        store: dict[int, np.ndarray] = {}
-        ps = _collect(
-            _staged(frames, store), collect, every=every, n=n, l=l, th=th, n_features=n_features
-        )
-        ids = yolo_ids(ps.cls, ps.ggcm, grouping)
-        for index in np.unique(ps.frame):
-            image = store[int(index)]
-            at = ps.frame == index
-            key = f"{_slug(name)}_{int(index):06d}"
-            labels = box_labels(ps.xy[at], ids[at], n, image.shape[1], image.shape[0])
-            labels = np.unique(labels, axis=0) if len(labels) else labels
-            if max_iou is not None:
-                labels = non_overlapping(labels, max_iou, rng)
-            rows[key] = thin_boxes(labels, max_boxes, rng)
-            images[key] = image
+        if labels == "regions":
+            got = _region_labels(frames, grouping, every, n, l, th, n_features, cell, extractor)
+        else:
+            got = _inlier_labels(frames, collect, grouping, n, max_iou, max_boxes, rng,
+                                 every=every, l=l, th=th, n_features=n_features)
+        framed.update({(_slug(name), index): value for index, value in got.items()})
         summary.sources.append(name)
-        log.info("%s: %d frames, %d patches", name, len(np.unique(ps.frame)), len(ps.frame))
-    if not rows:
-        raise DatasetBuildError("no frame gave a semantic patch; nothing to train on")
-    val = split_by_frame(list(rows), val_fraction, seed)
+        log.info("%s: %d frames", name, len(got))
+    if not framed:
+        raise DatasetBuildError("no frame gave a label; nothing to train on")
+    if block is None:
+        keys = {f"{clip}_{index:06d}": (clip, index) for clip, index in framed}
+        val_keys = split_by_frame(list(keys), val_fraction, seed)
+        val, left_out = {keys[k] for k in val_keys}, set()
+    else:
+        val, left_out = split_by_block(list(framed), val_fraction, block, gap, seed)
     summary.boxes = {"train": [0] * len(names), "val": [0] * len(names)}
-    for key, label in rows.items():
-        split = "val" if key in val else "train"
-        for name, image, part in _pieces(key, images[key], label, tiles):
-            _write_image(out, split, name, image, part)
+    summary.left_out = len(left_out)
+    for (clip, index), (image, label) in framed.items():
+        if (clip, index) in left_out:
+            continue
+        split = "val" if (clip, index) in val else "train"
+        for name, tile, part in _pieces(f"{clip}_{index:06d}", image, label, tiles):
+            _write_image(out, split, name, tile, part)
             summary.frames[split] += 1
             counts = np.bincount(part[:, 0].astype(np.int64), minlength=len(names))
             summary.boxes[split] = [a + int(b) for a, b in zip(summary.boxes[split], counts)]
     extra = {"nc": len(names), "l": l, "th": th, "n": n, "grouping": grouping, "seed": seed,
-             "max_boxes": max_boxes, "max_iou": max_iou, "tiles": "short_side" if tiles else "none"}
+             "labels": labels, "tiles": "short_side" if tiles else "none"}
+    if labels == "regions":
+        extra.update(cell=cell, n_features=n_features)
+    else:
+        extra.update(max_boxes=max_boxes, max_iou=max_iou)
+    if block is not None:
+        extra.update(block=block, gap=gap)
     write_data_yaml(out, names, extra)
     (out / "summary.json").write_text(json.dumps(summary.to_json(), indent=2))
     return summary

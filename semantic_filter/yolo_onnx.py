@@ -186,6 +186,7 @@ class ModelInfo:
     imgsz: int
     names: dict[int, str]
     meta: dict[str, str]
+    batched: bool = False  # a dynamic batch axis: a frame's tiles go through in one run
 
     @property
     def nc(self) -> int:
@@ -197,14 +198,32 @@ class ModelInfo:
         return self.meta.get("tiles", "none")
 
 
+def _input_side(path: Path, shape: list, meta: dict[str, str]) -> tuple[int, bool]:
+    """``(side, batched)`` of a Bx3xSxS input: B is 1 or dynamic; S is fixed, or dynamic and
+    then read from the metadata's ``imgsz`` (ultralytics' ``dynamic=True`` frees all axes)."""
+    if len(shape) != 4 or shape[1] != 3:
+        raise ModelLoadError(f"{path}: expected a Bx3xSxS input, got {shape}")
+    batch, h, w = shape[0], shape[2], shape[3]
+    batched = not isinstance(batch, int)
+    if not batched and batch != 1:
+        raise ModelLoadError(f"{path}: expected a batch of 1 or a dynamic batch, got {shape}")
+    if isinstance(h, int) and isinstance(w, int):
+        if h != w:
+            raise ModelLoadError(f"{path}: expected a square input, got {shape}")
+        return h, batched
+    try:
+        sides = ast.literal_eval(meta.get("imgsz", ""))
+        side = int(sides[0] if isinstance(sides, (list, tuple)) else sides)
+    except (ValueError, SyntaxError, TypeError, IndexError):
+        raise ModelLoadError(f"{path}: input {shape} is dynamic and metadata has no imgsz") from None
+    return side, batched
+
+
 def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
-    """Check the input is a static 1x3xSxS and the class count in the metadata fits the output."""
+    """Check the input is a 1x3xSxS or Bx3xSxS and the class count in the metadata fits the output."""
     meta = dict(session.get_modelmeta().custom_metadata_map)
     inp, out = session.get_inputs()[0], session.get_outputs()[0]
-    if len(inp.shape) != 4 or not all(isinstance(d, int) for d in inp.shape):
-        raise ModelLoadError(f"{path}: expected a static 1x3xSxS input, got {inp.shape}")
-    if inp.shape[:2] != [1, 3] or inp.shape[2] != inp.shape[3]:
-        raise ModelLoadError(f"{path}: expected a 1x3xSxS input, got {inp.shape}")
+    side, batched = _input_side(path, list(inp.shape), meta)
     if "names" not in meta:
         raise ModelLoadError(f"{path}: metadata has no 'names'; export it with semantic_filter export")
     try:
@@ -216,10 +235,10 @@ def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
     channels = out.shape[1] if len(out.shape) == 3 else None
     if channels != 4 + len(names):
         raise ModelLoadError(
-            f"{path}: output {out.shape} does not fit {len(names)} classes (expected (1, "
+            f"{path}: output {out.shape} does not fit {len(names)} classes (expected (B, "
             f"{4 + len(names)}, N))"
         )
-    return ModelInfo(path=path, imgsz=int(inp.shape[2]), names=names, meta=meta)
+    return ModelInfo(path=path, imgsz=side, names=names, meta=meta, batched=batched)
 
 
 def load_model(path: str | Path, threads: int = 2) -> tuple[ort.InferenceSession, ModelInfo]:
@@ -256,17 +275,29 @@ class Detector:
 
     def __call__(self, image: np.ndarray) -> Detections:
         """Detect in one (H, W) gray or (H, W, 3) BGR uint8 image."""
-        boxed, gain, pad = letterbox(image, self.info.imgsz)
-        (output,) = self.session.run(None, {self._input: to_blob(boxed)})
-        return decode(output, gain, pad, image.shape[:2], self.conf, self.iou)
+        return self.detect_many([image])[0]
+
+    def detect_many(self, images: list[np.ndarray]) -> list[Detections]:
+        """Detect in several images: one network run for all where the model takes a batch."""
+        boxed = [letterbox(image, self.info.imgsz) for image in images]
+        blobs = [to_blob(b) for b, _, _ in boxed]
+        if self.info.batched:
+            (outputs,) = self.session.run(None, {self._input: np.concatenate(blobs)})
+        else:
+            outputs = [self.session.run(None, {self._input: blob})[0][0] for blob in blobs]
+        return [
+            decode(output[None], gain, pad, image.shape[:2], self.conf, self.iou)
+            for output, (_, gain, pad), image in zip(outputs, boxed, images)
+        ]
 
     def detect_frame(self, image: np.ndarray) -> Detections:
         """Detect in a whole frame, cut into the tiles the model was trained on (if any).
 
         A model trained on square tiles of the short side (metadata ``tiles=short_side``) sees
-        each tile on its own (4 network runs for a 1226 x 370 KITTI frame); the boxes are
-        shifted back into frame pixels and pooled. Boxes are not merged across tiles: where
-        tiles overlap, one patch may be found twice, which changes no keypoint mask.
+        each tile on its own (4 tiles for a 1226 x 370 KITTI frame, one batch where the model
+        has a dynamic batch axis); the boxes are shifted back into frame pixels and pooled.
+        Boxes are not merged across tiles: where tiles overlap, one patch may be found twice,
+        which changes no keypoint mask.
         """
         if self.info.tiles == "none":
             return self(image)
@@ -274,10 +305,10 @@ class Detector:
             raise ModelLoadError(f"{self.info.path}: metadata tiles={self.info.tiles!r}: "
                                  "expected 'none' or 'short_side'")
         h, w = image.shape[:2]
-        parts = []
-        for x0, y0, side in square_tiles(w, h):
-            det = self(image[y0 : y0 + side, x0 : x0 + side])
-            parts.append((det.xyxy + np.array([x0, y0, x0, y0], np.float32), det.conf, det.cls))
+        tiles = square_tiles(w, h)
+        found = self.detect_many([image[y0 : y0 + s, x0 : x0 + s] for x0, y0, s in tiles])
+        parts = [(det.xyxy + np.array([x0, y0, x0, y0], np.float32), det.conf, det.cls)
+                 for det, (x0, y0, _) in zip(found, tiles)]
         return Detections(*(np.concatenate([p[k] for p in parts]) for k in range(3)))
 
 

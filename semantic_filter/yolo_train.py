@@ -19,7 +19,9 @@ import json
 import logging
 import os
 import shutil
+import signal
 import sys
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -111,6 +113,69 @@ def format_table(rows: list[ClassMetrics]) -> str:
     return "\n".join(lines)
 
 
+class _Budget:
+    """A wall-clock budget kept across resumed runs, and a graceful stop on SIGINT/SIGTERM.
+
+    The seconds spent so far live in ``out/budget.json``, rewritten after every epoch, so a run
+    resumed after an interruption spends only what is left. When the budget is used up or a stop
+    signal arrives, the trainer is told to stop after the current batch: ultralytics then
+    validates and saves ``last.pt`` as after any epoch, and nothing trained is lost.
+
+    ultralytics strips the optimizer from ``last.pt`` when a run ends, however it ends, so
+    every saved checkpoint is also copied whole to ``resume.pt``, which a resumed run starts from.
+    """
+
+    def __init__(self, path: Path, hours: float | None):
+        self.path = path
+        doc = json.loads(path.read_text()) if path.is_file() else {}
+        self.spent = float(doc.get("spent_s", 0.0))
+        self.progress = {k: doc[k] for k in ("epoch", "epochs") if k in doc}
+        self.limit = None if hours is None else float(hours) * 3600.0
+        self.started = time.monotonic()
+        self.signalled = False
+
+    @property
+    def now_spent(self) -> float:
+        return self.spent + time.monotonic() - self.started
+
+    def exhausted(self) -> bool:
+        return self.limit is not None and self.now_spent >= self.limit
+
+    def save(self, **progress) -> None:
+        self.progress.update(progress)
+        doc = {"spent_s": round(self.now_spent, 1), "budget_s": self.limit, **self.progress}
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(doc, indent=2))
+        tmp.replace(self.path)
+
+    def attach(self, yolo) -> None:
+        def on_batch_end(trainer):
+            if self.signalled or self.exhausted():
+                trainer.stop = True
+
+        def on_model_save(trainer):  # after every epoch
+            shutil.copyfile(trainer.last, Path(trainer.last).with_name("resume.pt"))
+            self.save(epoch=int(trainer.epoch) + 1, epochs=int(trainer.epochs))
+
+        yolo.add_callback("on_train_batch_end", on_batch_end)
+        yolo.add_callback("on_model_save", on_model_save)
+
+    def __enter__(self):
+        self._old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, frame):
+        log.warning("signal %d: training stops after this batch and keeps last.pt", signum)
+        self.signalled = True
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self.save()
+
+
 def train(
     data: str | Path,
     model: str = "yolov8n.yaml",
@@ -121,22 +186,30 @@ def train(
     batch: int = 16,
     workers: int = 0,
     seed: int = 0,
+    budget_hours: float | None = None,
+    resume: bool = False,
     **overrides,
 ) -> dict:
-    """Train a YOLOv8 detector from scratch, offline, and validate its best weights.
+    """Train a YOLOv8 detector from scratch, offline, and validate its weights.
 
     Args:
         data: a dataset folder (holding ``data.yaml``) or the yaml itself.
         model: an ultralytics model yaml (``yolov8n.yaml``); a ``.pt`` only if it exists here.
         epochs, imgsz, batch, seed: as ultralytics takes them.
         device: ``cpu`` or a CUDA index such as ``0``.
-        out: the run folder; weights land in ``out/train/weights/best.pt``.
+        out: the run folder; weights land in ``out/train/weights/{last,best}.pt``.
         workers: dataloader workers (0 keeps everything in this process).
+        budget_hours: stop once this much wall-clock time has been spent in this run folder,
+            over all resumed runs together (None: no limit). The learning-rate schedule follows
+            ``epochs``, so choose epochs that fit the budget.
+        resume: go on from ``out/train/weights/resume.pt`` if it exists (the last epoch's
+            weights, optimizer state and arguments), else start afresh; a run that trained all
+            its epochs or spent its budget is only validated.
         **overrides: any other ultralytics train argument (``lr0``, ``mosaic``...).
 
     Returns:
-        ``{"weights": path, "metrics": [ClassMetrics as dict...]}``, also written to
-        ``out/metrics.json`` and ``out/metrics.md``.
+        ``{"weights": path of last.pt, "metrics": [ClassMetrics as dict...], "spent_s": float}``,
+        the metrics also written to ``out/metrics.json`` and ``out/metrics.md``.
     """
     data = Path(data)
     data_yaml = data / "data.yaml" if data.is_dir() else data
@@ -146,16 +219,38 @@ def train(
         raise TrainingError(f"weights {model} not found here (pre-trained weights are never downloaded)")
     out = Path(out).resolve()
     offline_environment(out)
-    yolo = _yolo()(model)
-    args = dict(data=str(data_yaml), epochs=epochs, imgsz=imgsz, device=device, batch=batch,
-                workers=workers, seed=seed, project=str(out), name="train", exist_ok=True,
-                amp=False, plots=False, pretrained=False, verbose=False, max_det=MAX_DET)
-    args.update(overrides)
-    yolo.train(**args)
-    best = out / "train" / "weights" / "best.pt"
-    rows = validate(best, data_yaml, imgsz=imgsz, device=device, out=out,
-                    max_det=int(args.get("max_det", MAX_DET)))
-    return {"weights": str(best), "metrics": [asdict(r) for r in rows]}
+    last = out / "train" / "weights" / "last.pt"
+    saved = last.with_name("resume.pt")
+    budget = _Budget(out / "budget.json", budget_hours)
+    done = resume and saved.is_file() and _finished(saved)
+    if not done and not budget.exhausted():
+        args = dict(data=str(data_yaml), epochs=epochs, imgsz=imgsz, device=device, batch=batch,
+                    workers=workers, seed=seed, project=str(out), name="train", exist_ok=True,
+                    amp=False, plots=False, pretrained=False, verbose=False, max_det=MAX_DET)
+        args.update(overrides)
+        if resume and saved.is_file():
+            yolo = _yolo()(str(saved))
+            args = {"resume": True, "device": device, "workers": workers, "batch": batch}
+        else:
+            yolo = _yolo()(model)
+        budget.attach(yolo)
+        with budget:
+            yolo.train(**args)
+    if not last.is_file():
+        raise TrainingError(f"{out}: no last.pt was written (the budget was spent before an epoch)")
+    rows = validate(last, data_yaml, imgsz=imgsz, device=device, out=out,
+                    max_det=int(overrides.get("max_det", MAX_DET)))
+    return {"weights": str(last), "metrics": [asdict(r) for r in rows],
+            "spent_s": round(budget.now_spent, 1)}
+
+
+def _finished(checkpoint: Path) -> bool:
+    """Whether a checkpoint's run has trained all its epochs."""
+    import torch
+
+    ckpt = torch.load(str(checkpoint), map_location="cpu", weights_only=False)
+    epochs = int((ckpt.get("train_args") or {}).get("epochs", 0))
+    return ckpt.get("optimizer") is None or int(ckpt.get("epoch", -1)) + 1 >= epochs
 
 
 def validate(
@@ -183,7 +278,11 @@ def export_onnx(
     weights: str | Path, out: str | Path, imgsz: int = 320, opset: int = 12,
     extra_meta: dict[str, str] | None = None,
 ) -> Path:
-    """Export trained weights to a static 1x3xSxS ONNX model with our metadata added.
+    """Export trained weights to an ONNX model with a dynamic batch and our metadata added.
+
+    The batch axis is dynamic, so the run-time filter sends a frame's tiles through in one run
+    (ultralytics' ``dynamic=True`` frees the image axes too; the side the model was trained
+    at stays in the metadata's ``imgsz``, which the runtime reads).
 
     ultralytics already writes ``names``, ``imgsz``, ``stride`` and friends into
     ``metadata_props``; this adds ``nc`` and, from the training ``data.yaml`` when found,
@@ -195,8 +294,8 @@ def export_onnx(
         raise TrainingError(f"weights {weights} not found")
     offline_environment(out.parent / ".export")
     yolo = _yolo()(str(weights))
-    made = Path(yolo.export(format="onnx", imgsz=imgsz, opset=opset, dynamic=False,
-                            simplify=True, half=False, batch=1, device="cpu"))
+    made = Path(yolo.export(format="onnx", imgsz=imgsz, opset=opset, dynamic=True,
+                            simplify=True, half=False, batch=4, device="cpu"))
     import onnx
 
     proto = onnx.load(str(made))
@@ -213,11 +312,12 @@ def export_onnx(
 
 
 def _dataset_meta(yolo) -> dict[str, str]:
-    """l, th, n, grouping, max_iou, tiles of the weights' training set (from its data.yaml)."""
+    """l, th, n, grouping, labels, cell, max_iou, tiles of the weights' training set (its data.yaml)."""
     import yaml
 
     data = (getattr(yolo, "ckpt", None) or {}).get("train_args", {}).get("data")
     if not data or not Path(data).is_file():
         return {}
     doc = yaml.safe_load(Path(data).read_text()) or {}
-    return {k: str(doc[k]) for k in ("l", "th", "n", "grouping", "max_iou", "tiles") if k in doc}
+    keys = ("l", "th", "n", "grouping", "labels", "cell", "max_iou", "tiles")
+    return {k: str(doc[k]) for k in keys if k in doc}

@@ -76,3 +76,32 @@ def test_train_validate_export_make_no_network_connection(tmp_path):
     assert info.imgsz == 64
     assert info.meta["nc"] == "2" and info.meta["l"] == "16" and info.meta["grouping"] == "eq11"
     assert info.tiles == "none"  # trained on whole images: frames are not cut
+
+
+def test_a_spent_budget_stops_training_and_resume_goes_on(tmp_path):
+    import json
+
+    import torch
+
+    from semantic_filter.yolo_train import train
+
+    data = tiny_dataset(tmp_path / "data")
+    run = tmp_path / "run"
+    # A budget of 0.036 s is spent at the first batch: that epoch ends there and is saved.
+    first = train(data, epochs=3, imgsz=64, batch=4, out=run, budget_hours=1e-5)
+    weights = run / "train" / "weights"
+    ledger = json.loads((run / "budget.json").read_text())
+    assert ledger["epoch"] == 1 and ledger["budget_s"] == pytest.approx(0.036)
+    assert first["spent_s"] >= 0.036
+    saved = torch.load(weights / "resume.pt", map_location="cpu", weights_only=False)
+    assert saved["epoch"] == 0 and saved["optimizer"] is not None
+    # Resumed without a limit it trains the two epochs left, from the saved optimizer state.
+    train(data, epochs=3, imgsz=64, batch=4, out=run, resume=True)
+    saved = torch.load(weights / "resume.pt", map_location="cpu", weights_only=False)
+    assert saved["epoch"] == 2
+    rows = (run / "train" / "results.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 3  # header and one row per epoch, none trained twice
+    # A finished run resumed again is only validated.
+    again = train(data, epochs=3, imgsz=64, batch=4, out=run, resume=True)
+    assert (run / "train" / "results.csv").read_text().strip().splitlines() == rows
+    assert again["metrics"][0]["name"] == "all"
