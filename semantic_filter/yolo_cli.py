@@ -84,11 +84,42 @@ def _train(args: argparse.Namespace) -> int:
 
 @_one_line
 def _val(args: argparse.Namespace) -> int:
-    from .yolo_train import format_table, validate
+    if not (args.weights and args.data) and not (args.model and args.clip):
+        print("error: val needs --weights and --data (mAP), or --model and --clip "
+              "(keypoint level), or both", file=sys.stderr)
+        return 2
+    if args.weights and args.data:
+        from .yolo_train import format_table, validate
 
-    print(format_table(validate(args.weights, args.data, imgsz=args.imgsz, device=args.device,
-                                out=args.out)))
+        print(format_table(validate(args.weights, args.data, imgsz=args.imgsz,
+                                    device=args.device, out=args.out)))
+    if args.model and args.clip:
+        print(json.dumps(_keypoint_level(args)))
     return 0
+
+
+def _keypoint_level(args: argparse.Namespace) -> dict:
+    """Keypoint-level precision and recall of an ONNX model's filter on whole clips."""
+    from pyvslam.datasets import open_sequence
+
+    from .yolo_onnx import YoloFilter
+    from .yolo_regions import KeypointScore, odometry_extractor, score_filter
+
+    flt = YoloFilter(args.model, classes=args.classes, conf=args.conf, nc=args.nc)
+    meta = flt.detector.info.meta
+    n, l, th = int(meta.get("n", 33)), int(meta.get("l", 16)), float(meta.get("th", 0.25))
+    extractor = odometry_extractor(args.n_features)
+    targets = tuple(i + 1 for i in flt.drop_ids)
+    report, total = {"model": args.model, "classes": list(targets), "conf": args.conf,
+                     "every": args.every, "clips": {}}, KeypointScore()
+    for clip in args.clip:
+        seq = open_sequence(clip, data_root=args.data_root)
+        frames = ((f.index, f.image) for i, f in enumerate(seq) if i % args.every == 0)
+        score = score_filter(flt, frames, extractor, targets, n, l, th)
+        report["clips"][clip] = score.to_json()
+        total = total + score
+    report["all"] = total.to_json()
+    return report
 
 
 @_one_line
@@ -149,12 +180,22 @@ def register(subparsers) -> None:
     p.add_argument("--out", default="results/yolo_train", help="run folder")
     p.set_defaults(func=_train)
 
-    p = subparsers.add_parser("val", help="P/R/mAP@0.5 per class of trained weights")
-    p.add_argument("--weights", required=True)
-    p.add_argument("--data", required=True, help="the dataset's data.yaml")
+    p = subparsers.add_parser(
+        "val", help="P/R/mAP@0.5 per class of trained weights; keypoint-level P/R of a model"
+    )
+    p.add_argument("--weights", help="weights from `train` (mAP on --data's validation split)")
+    p.add_argument("--data", help="the dataset's data.yaml")
     p.add_argument("--imgsz", type=int, default=320)
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", default="results/yolo_val")
+    p.add_argument("--model", help="an ONNX model: its filter scored keypoint by keypoint")
+    p.add_argument("--clip", nargs="+", help="sequences (KITTI/06, a synth folder) to score on")
+    p.add_argument("--data-root", help="folder holding TUM/ and KITTI/")
+    p.add_argument("--classes", default="6", help="the paper classes the filter drops")
+    p.add_argument("--conf", type=float, default=0.25)
+    p.add_argument("--nc", type=int, default=6, help="the model's class count")
+    p.add_argument("--every", type=int, default=1, help="score every k-th frame")
+    p.add_argument("--n-features", type=int, default=2000, help="ORB keypoints per frame")
     p.set_defaults(func=_val)
 
     p = subparsers.add_parser("export", help="trained weights -> ONNX with class metadata")

@@ -336,6 +336,9 @@ class YoloFilter:
         imgsz: the network input side the model must have; ``None`` takes the model's.
         threads: onnxruntime intra-op threads.
         every: run the detector on every k-th new image and reuse its mask in between.
+        score: also give every keypoint its direct GGCM-E class (the model's n, l, th) and
+            report, per frame, how the drops agree with it (``stats()["keypoints"]``: tp, fp,
+            fn, tn); the drops themselves do not change. About 4 ms per 2000 keypoints.
     """
 
     name = "yolo"
@@ -350,6 +353,7 @@ class YoloFilter:
         imgsz: int | None = None,
         threads: int = 2,
         every: int = 1,
+        score: bool = False,
     ) -> None:
         path = Path(model) if model is not None else DEFAULT_MODEL
         if every < 1:
@@ -367,6 +371,8 @@ class YoloFilter:
             raise ModelLoadError(f"{path}: model input is {info.imgsz} px, expected imgsz={imgsz}")
         self.drop_ids = _parse_classes(classes, nc) if isinstance(classes, str) else tuple(classes)
         self.every = every
+        self._scorer = _direct_scorer(info, self.drop_ids) if score else None
+        self._score: dict | None = None
         self._calls = 0
         self._last_image: np.ndarray | None = None
         self._mask: np.ndarray | None = None
@@ -376,7 +382,7 @@ class YoloFilter:
     @classmethod
     def from_args(cls, args: dict[str, str]) -> YoloFilter:
         """Build from ``--filter-arg key=value`` strings (keys: the constructor's arguments)."""
-        allowed = {"model", "classes", "nc", "conf", "iou", "imgsz", "threads", "every"}
+        allowed = {"model", "classes", "nc", "conf", "iou", "imgsz", "threads", "every", "score"}
         unknown = sorted(set(args) - allowed)
         if unknown:
             raise ValueError(f"unknown yolo filter argument(s) {unknown}; allowed: {sorted(allowed)}")
@@ -387,6 +393,11 @@ class YoloFilter:
         for key in ("conf", "iou"):
             if key in args:
                 kw[key] = float(args[key])
+        if "score" in args:
+            flag = str(args["score"]).strip().lower()
+            if flag not in ("0", "1", "true", "false"):
+                raise ValueError(f"score={args['score']!r}: expected 0, 1, true or false")
+            kw["score"] = flag in ("1", "true")
         return cls(**kw)  # type: ignore[arg-type]
 
     def _update(self, image: np.ndarray) -> np.ndarray:
@@ -425,6 +436,11 @@ class YoloFilter:
         y = np.clip(np.floor(xy[:, 1]).astype(np.int64), 0, h - 1)
         kept = mask[y, x] > 0
         self._dropped = int((~kept).sum())
+        if self._scorer is not None:
+            target = ~self._scorer.keep(image, xy, sizes)  # the direct filter drops the targets
+            d = ~kept
+            self._score = {"tp": int((d & target).sum()), "fp": int((d & ~target).sum()),
+                           "fn": int((~d & target).sum()), "tn": int((~d & ~target).sum())}
         return kept
 
     def stats(self) -> dict:
@@ -435,4 +451,18 @@ class YoloFilter:
         if boxes is not None:
             for c in boxes.cls:
                 counts[names[int(c)]] += 1
-        return {"boxes": len(boxes) if boxes else 0, "dropped": self._dropped, "class_counts": counts}
+        out = {"boxes": len(boxes) if boxes else 0, "dropped": self._dropped, "class_counts": counts}
+        if self._score is not None:
+            out["keypoints"] = dict(self._score)
+        return out
+
+
+def _direct_scorer(info: ModelInfo, drop_ids: tuple[int, ...]):
+    """The direct GGCM-E filter of the classes a model drops, with the model's n, l, th."""
+    from .direct import GgcmFilter
+
+    if info.meta.get("grouping", "eq11") != "eq11":
+        raise ModelLoadError(f"{info.path}: score needs a model of Eq. 11 classes, "
+                             f"not grouping={info.meta.get('grouping')!r}")
+    l, th, n = int(info.meta.get("l", 16)), float(info.meta.get("th", 0.25)), int(info.meta.get("n", 33))
+    return GgcmFilter(classes=[i + 1 for i in drop_ids], l=l, th=th, n=n)

@@ -193,3 +193,30 @@ class KeypointScore:
     def to_json(self) -> dict:
         return {"tp": self.tp, "fp": self.fp, "fn": self.fn, "tn": self.tn,
                 "precision": round(self.precision, 4), "recall": round(self.recall, 4)}
+
+
+def score_filter(
+    flt,
+    frames,
+    extractor,
+    targets: tuple[int, ...] = (6,),
+    n: int = 33,
+    l: int = 16,
+    th: float = 0.25,
+) -> KeypointScore:
+    """How a keypoint filter's drops agree with the direct GGCM-E classes over some frames.
+
+    Each frame's keypoints (``extractor``, the odometry's ORB) are given to ``flt.keep`` as the
+    odometry gives them; a keypoint is a target when its own patch's class (n, l, th) is in
+    ``targets`` (paper classes, 6 for the six-class filter).
+
+    Args:
+        flt: a filter with ``keep(image, points_xy, sizes)`` (``YoloFilter``).
+        frames: ``(index, (H, W) uint8 gray)`` pairs.
+    """
+    total = KeypointScore()
+    for _, image in frames:
+        xy, _, cls = keypoint_classes(image, extractor, n, l, th)
+        kept = flt.keep(image, xy.astype(np.float32), np.full(len(xy), 31.0, np.float32))
+        total = total + KeypointScore.of(~np.asarray(kept, dtype=bool), np.isin(cls, targets))
+    return total

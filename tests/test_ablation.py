@@ -181,8 +181,20 @@ def test_a_one_thread_yolo_worker_gives_onnxruntime_one_thread() -> None:
     finally:  # it sets this process's thread counts; the other tests keep theirs
         cv2.setNumThreads(before[0])
         numba.set_num_threads(before[1])
-    assert filter_args == {"classes": "6", "threads": "1"}
+    # every ablation run of the YOLO filter also scores its drops keypoint by keypoint
+    assert filter_args == {"classes": "6", "score": "1", "threads": "1"}
     assert worker["filter_args"] == {"threads": "1"} and worker["numba_threads"] == 1
+
+
+def test_keypoint_scores_are_summed_over_a_runs_frames() -> None:
+    from pyvslam.ablation.runner import keypoint_score
+
+    frames = [{"filter_stats": {"keypoints": {"tp": 3, "fp": 1, "fn": 6, "tn": 10}}},
+              {"filter_stats": None},  # a frame the filter did not see (lost before it)
+              {"filter_stats": {"keypoints": {"tp": 1, "fp": 0, "fn": 2, "tn": 7}}}]
+    assert keypoint_score(frames) == {"tp": 4, "fp": 1, "fn": 8, "tn": 17,
+                                      "precision": 0.8, "recall": 0.3333}
+    assert keypoint_score([{"filter_stats": {"dropped": 5}}]) is None  # ggcm does not score
 
 
 # ------------------------------------------------------------------------------ the report

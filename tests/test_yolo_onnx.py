@@ -97,6 +97,26 @@ def test_keep_drops_exactly_the_points_inside_dropped_boxes(kitti):
     assert np.array_equal(kept, mask[yi, xi] > 0)
 
 
+def test_score_counts_the_drops_against_the_direct_classes(kitti):
+    from semantic_filter import GgcmFilter
+
+    image = kitti.frame(10).image
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(0, 1225, 2000), rng.uniform(0, 369, 2000)]).astype(np.float32)
+    sizes = np.full(2000, 31.0, np.float32)
+    plain, scored = YoloFilter(conf=CONF), YoloFilter.from_args({"conf": str(CONF), "score": "1"})
+    kept = scored.keep(image, pts, sizes)
+    assert np.array_equal(kept, plain.keep(image, pts, sizes))  # scoring changes no drop
+    assert "keypoints" not in plain.stats()
+    got = scored.stats()["keypoints"]
+    target = ~GgcmFilter(classes=[6]).keep(image, pts, sizes)
+    assert got == {"tp": int((~kept & target).sum()), "fp": int((~kept & ~target).sum()),
+                   "fn": int((kept & target).sum()), "tn": int((kept & ~target).sum())}
+    assert got["tp"] + got["fp"] == scored.stats()["dropped"] > 0
+    with pytest.raises(ValueError, match="score"):
+        YoloFilter.from_args({"score": "yes"})
+
+
 def test_every_k_reuses_the_mask(kitti):
     flt = YoloFilter(every=3)
     calls = []

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .. import io
 from .plan import Plan, safe_name
 from .stats import Paired, Spread, change_percent, paired_test, spread
@@ -238,6 +240,7 @@ def render_markdown(plan: Plan, outcomes: list[dict[str, Any] | None], cells: li
             lines += ["Paired by seed against `none` (two-sided Wilcoxon signed-rank on the "
                       "per-run RMSE; pairs with equal RMSE are dropped):", "",
                       *_paired_table(seq_pairs), ""]
+        lines += _keypoint_lines(plan, outcomes, seq)
         lines += [f"![{name}]({name})" for name in figures.get(seq, [])] + [""]
     notes = _notes(cells) + _threads(outcomes)
     if notes:
@@ -245,6 +248,24 @@ def render_markdown(plan: Plan, outcomes: list[dict[str, Any] | None], cells: li
     lines += _failures(plan, outcomes)
     lines += ["Files: `summary.csv` (this table), `paired.csv` (the tests), `runs.csv` (every run)."]
     return "\n".join(lines) + "\n"
+
+
+def _keypoint_lines(plan: Plan, outcomes: list[dict[str, Any] | None], seq: str) -> list[str]:
+    """What a scoring filter (``yolo``) dropped against the direct GGCM-E classes, per run."""
+    found: dict[str, list[dict[str, Any]]] = {}
+    for job, o in zip(plan.jobs(), outcomes):
+        if job.sequence == seq and o and o.get("keypoints"):
+            found.setdefault(job.filter.label, []).append(o["keypoints"])
+    lines = []
+    for label, scores in found.items():
+        def med(key: str) -> str:
+            vals = [s[key] for s in scores if s.get(key) is not None]
+            return f"{100 * float(np.median(vals)):.1f} %" if vals else "-"
+
+        lines.append(f"- `{label}`: keypoint-level precision {med('precision')}, recall "
+                     f"{med('recall')} against the direct GGCM-E classes of the dropped class "
+                     f"(median of {len(scores)} runs; every run's in `runs.csv`).")
+    return lines + [""] if lines else []
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -271,6 +292,8 @@ def run_rows(plan: Plan, outcomes: list[dict[str, Any] | None]) -> list[dict[str
             "frames_posed": o.get("frames_posed", ""), "lost": counts.get("LOST", ""),
             "reinitializations": counts.get("reinitializations", ""),
             "segments": n_segments(ate) if ate else "",
+            "kp_precision": (o.get("keypoints") or {}).get("precision", ""),
+            "kp_recall": (o.get("keypoints") or {}).get("recall", ""),
             "fps": o.get("fps", ""), "folder": job.folder, "error": o.get("error") or "",
         })
     return rows

@@ -94,10 +94,17 @@ def execute_job(payload: dict[str, Any], run_fn: RunFn | None = None) -> dict[st
     return outcome
 
 
+#: Filter arguments every ablation run gets: the YOLO filter scores its drops keypoint by
+#: keypoint against the direct GGCM-E classes (its drops are the same with or without).
+SCORED_FILTER_ARGS = {"yolo": {"score": "1"}}
+
+
 def _worker_settings(payload: dict[str, Any]
                      ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any] | None]:
     """The run's config overrides and filter arguments, and its thread settings (or None)."""
     config, filter_args = dict(payload["config"] or {}), dict(payload["filter_args"] or {})
+    for key, value in SCORED_FILTER_ARGS.get(payload["filter"], {}).items():
+        filter_args.setdefault(key, value)
     threads = payload.get("threads")
     if threads is None:
         return config, filter_args, None
@@ -126,7 +133,22 @@ def _outcome_from_run_json(path: Path) -> dict[str, Any]:
         raise OutputError(f"{path}: the run wrote no readable run.json ({exc})") from None
     keys = ("partial", "frames_total", "frames_processed", "frames_posed", "fps", "seconds",
             "counts", "ate")
-    return {"status": "ok", "error": None, **{k: record.get(k) for k in keys}}
+    return {"status": "ok", "error": None, **{k: record.get(k) for k in keys},
+            "keypoints": keypoint_score(record.get("frames") or [])}
+
+
+def keypoint_score(frames: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The filter's keypoint-level counts (tp, fp, fn, tn) summed over a run's frames, with
+    precision and recall; None when the filter did not score its drops (``yolo`` does)."""
+    per_frame = [(f.get("filter_stats") or {}).get("keypoints") for f in frames]
+    per_frame = [k for k in per_frame if k]
+    if not per_frame:
+        return None
+    total = {k: sum(int(f[k]) for f in per_frame) for k in ("tp", "fp", "fn", "tn")}
+    dropped, targets = total["tp"] + total["fp"], total["tp"] + total["fn"]
+    total["precision"] = round(total["tp"] / dropped, 4) if dropped else None
+    total["recall"] = round(total["tp"] / targets, 4) if targets else None
+    return total
 
 
 def load_outcome(root: Path, job: Job) -> dict[str, Any] | None:
