@@ -1,12 +1,13 @@
 """Speed of the YOLO filter (onnxruntime, CPU) and the effect of ``every=k`` on the VO's ATE.
 
-    python benchmarks/bench_yolo.py --data-root ../shared/data [--threads 2] [--frames 60]
+    python benchmarks/bench_yolo.py --data-root ../shared/data [--threads 2] [--frames 60] [--model M]
     python benchmarks/bench_yolo.py --data-root ../shared/data --ate --every 1 3
 
 Speed: milliseconds per KITTI 07 frame (1226 x 370) of ``YoloFilter.keep`` on 2000 keypoints
 (tiling + letterbox + network + decode + mask), after 5 warm-up frames; median and 90th
-percentile. A model trained on tiles runs once per tile (4 times per KITTI frame); the
-network's own time on one tile is reported too (``tile_median_ms``).
+percentile. A model trained on tiles sees 4 tiles per KITTI frame, in one batch where its
+ONNX file has a dynamic batch axis (``batched``), else one run per tile; the time of one tile
+on its own is reported too (``tile_median_ms``).
 ATE: ``pyvslam.run`` on KITTI 07 with the filter, for each ``every``, and without a filter.
 """
 
@@ -19,12 +20,12 @@ import time
 import numpy as np
 
 
-def speed(data_root: str, threads: int, frames: int, every: int) -> dict:
+def speed(data_root: str, threads: int, frames: int, every: int, model: str | None = None) -> dict:
     from pyvslam.datasets import open_sequence
     from semantic_filter.yolo_onnx import YoloFilter
 
     seq = open_sequence("KITTI/07", data_root=data_root)
-    flt = YoloFilter(threads=threads, every=every)
+    flt = YoloFilter(model, threads=threads, every=every)
     rng = np.random.default_rng(0)
     images = [seq.frame(i).image for i in range(min(frames + 5, len(seq)))]
     h, w = images[0].shape
@@ -38,7 +39,9 @@ def speed(data_root: str, threads: int, frames: int, every: int) -> dict:
             times.append(1000 * (time.perf_counter() - t0))
     t = np.asarray(times)
     tile = _tile_ms(flt, images[0])
-    return {"frames": len(t), "threads": threads, "every": every, "tiles": flt.detector.info.tiles,
+    info = flt.detector.info
+    return {"model": str(info.path), "imgsz": info.imgsz, "batched": info.batched,
+            "frames": len(t), "threads": threads, "every": every, "tiles": info.tiles,
             "tile_median_ms": tile,
             "median_ms": round(float(np.median(t)), 2), "p90_ms": round(float(np.percentile(t, 90)), 2),
             "mean_ms": round(float(t.mean()), 2)}
@@ -74,11 +77,12 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--every", type=int, nargs="+", default=[1])
     p.add_argument("--ate", action="store_true", help="also run the VO for each --every")
+    p.add_argument("--model", help="an ONNX model (default: the shipped one)")
     args = p.parse_args()
     if args.ate:
         print(json.dumps(ate(args.data_root, None)))
     for k in args.every:
-        print(json.dumps(speed(args.data_root, args.threads, args.frames, k)))
+        print(json.dumps(speed(args.data_root, args.threads, args.frames, k, args.model)))
         if args.ate:
             print(json.dumps(ate(args.data_root, k)))
 

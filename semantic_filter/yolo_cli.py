@@ -99,26 +99,30 @@ def _val(args: argparse.Namespace) -> int:
 
 
 def _keypoint_level(args: argparse.Namespace) -> dict:
-    """Keypoint-level precision and recall of an ONNX model's filter on whole clips."""
+    """Keypoint-level precision and recall of an ONNX model's filter on whole clips, per conf."""
     from pyvslam.datasets import open_sequence
 
     from .yolo_onnx import YoloFilter
     from .yolo_regions import KeypointScore, odometry_extractor, score_filter
 
-    flt = YoloFilter(args.model, classes=args.classes, conf=args.conf, nc=args.nc)
-    meta = flt.detector.info.meta
-    n, l, th = int(meta.get("n", 33)), int(meta.get("l", 16)), float(meta.get("th", 0.25))
     extractor = odometry_extractor(args.n_features)
-    targets = tuple(i + 1 for i in flt.drop_ids)
-    report, total = {"model": args.model, "classes": list(targets), "conf": args.conf,
-                     "every": args.every, "clips": {}}, KeypointScore()
-    for clip in args.clip:
-        seq = open_sequence(clip, data_root=args.data_root)
-        frames = ((f.index, f.image) for i, f in enumerate(seq) if i % args.every == 0)
-        score = score_filter(flt, frames, extractor, targets, n, l, th)
-        report["clips"][clip] = score.to_json()
-        total = total + score
-    report["all"] = total.to_json()
+    report: dict = {"model": args.model, "every": args.every, "n_features": args.n_features,
+                    "results": []}
+    for conf in args.conf:
+        flt = YoloFilter(args.model, classes=args.classes, conf=conf, nc=args.nc)
+        meta = flt.detector.info.meta
+        n, l, th = int(meta.get("n", 33)), int(meta.get("l", 16)), float(meta.get("th", 0.25))
+        targets = tuple(i + 1 for i in flt.drop_ids)
+        row: dict = {"conf": flt.detector.conf, "classes": list(targets), "clips": {}}
+        total = KeypointScore()
+        for clip in args.clip:
+            seq = open_sequence(clip, data_root=args.data_root)
+            frames = ((f.index, f.image) for i, f in enumerate(seq) if i % args.every == 0)
+            score = score_filter(flt, frames, extractor, targets, n, l, th)
+            row["clips"][clip] = score.to_json()
+            total = total + score
+        row["all"] = total.to_json()
+        report["results"].append(row)
     return report
 
 
@@ -126,7 +130,9 @@ def _keypoint_level(args: argparse.Namespace) -> dict:
 def _export(args: argparse.Namespace) -> int:
     from .yolo_train import export_onnx
 
-    print(f"wrote {export_onnx(args.weights, args.out, imgsz=args.imgsz, opset=args.opset)}")
+    meta = {} if args.conf is None else {"conf": str(args.conf)}
+    out = export_onnx(args.weights, args.out, imgsz=args.imgsz, opset=args.opset, extra_meta=meta)
+    print(f"wrote {out}")
     return 0
 
 
@@ -174,7 +180,8 @@ def register(subparsers) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other ultralytics train argument (time=1.4, close_mosaic=5 ...)")
     p.add_argument("--budget-hours", type=float, default=None,
-                   help="stop when this much wall-clock time is spent in --out, resumed runs included")
+                   help="stop once this much wall-clock time is spent in --out (resumed runs "
+                   "included)")
     p.add_argument("--resume", action="store_true",
                    help="go on from --out's last checkpoint (after an interruption or a spent budget)")
     p.add_argument("--out", default="results/yolo_train", help="run folder")
@@ -192,7 +199,9 @@ def register(subparsers) -> None:
     p.add_argument("--clip", nargs="+", help="sequences (KITTI/06, a synth folder) to score on")
     p.add_argument("--data-root", help="folder holding TUM/ and KITTI/")
     p.add_argument("--classes", default="6", help="the paper classes the filter drops")
-    p.add_argument("--conf", type=float, default=0.25)
+    p.add_argument("--conf", type=float, nargs="+", default=[None],
+                   help="detection thresholds to score at, one result each (default: the "
+                   "model's own, from its metadata)")
     p.add_argument("--nc", type=int, default=6, help="the model's class count")
     p.add_argument("--every", type=int, default=1, help="score every k-th frame")
     p.add_argument("--n-features", type=int, default=2000, help="ORB keypoints per frame")
@@ -202,5 +211,7 @@ def register(subparsers) -> None:
     p.add_argument("--weights", required=True, help="best.pt from `train`")
     p.add_argument("--imgsz", type=int, default=320)
     p.add_argument("--opset", type=int, default=12)
+    p.add_argument("--conf", type=float, default=None,
+                   help="the filter's default detection threshold, kept in the model's metadata")
     p.add_argument("--out", required=True, help="the .onnx file to write")
     p.set_defaults(func=_export)

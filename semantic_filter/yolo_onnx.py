@@ -220,7 +220,7 @@ def _input_side(path: Path, shape: list, meta: dict[str, str]) -> tuple[int, boo
 
 
 def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
-    """Check the input is a 1x3xSxS or Bx3xSxS and the class count in the metadata fits the output."""
+    """Check the input (1x3xSxS or Bx3xSxS) and that the metadata's class count fits the output."""
     meta = dict(session.get_modelmeta().custom_metadata_map)
     inp, out = session.get_inputs()[0], session.get_outputs()[0]
     side, batched = _input_side(path, list(inp.shape), meta)
@@ -332,7 +332,8 @@ class YoloFilter:
         classes: paper classes (1..C) whose boxes drop keypoints; the paper's best filter
             drops class 6 (its "six-class filter", Tables 3-4).
         nc: the class count the model must have (its metadata is checked when it loads).
-        conf, iou: detection score threshold and NMS overlap.
+        conf, iou: detection score threshold and NMS overlap; ``conf=None`` takes the one the
+            model's metadata names (its card's operating point), else 0.25.
         imgsz: the network input side the model must have; ``None`` takes the model's.
         threads: onnxruntime intra-op threads.
         every: run the detector on every k-th new image and reuse its mask in between.
@@ -348,7 +349,7 @@ class YoloFilter:
         model: str | Path | None = None,
         classes: str | tuple[int, ...] = "6",
         nc: int = 6,
-        conf: float = 0.25,
+        conf: float | None = None,
         iou: float = 0.7,
         imgsz: int | None = None,
         threads: int = 2,
@@ -360,11 +361,12 @@ class YoloFilter:
             raise ValueError(f"every={every}: expected an integer >= 1")
         if threads < 1:
             raise ValueError(f"threads={threads}: expected an integer >= 1")
-        for key, value in (("conf", conf), ("iou", iou)):
+        for key, value in (("conf", 0.0 if conf is None else conf), ("iou", iou)):
             if not 0.0 <= value <= 1.0:  # a score and an overlap: NaN fails this too
                 raise ValueError(f"{key}={value}: expected a number in [0, 1]")
-        self.detector = Detector(path, threads=threads, conf=conf, iou=iou)
+        self.detector = Detector(path, threads=threads, iou=iou)
         info = self.detector.info
+        self.detector.conf = float(info.meta.get("conf", 0.25)) if conf is None else conf
         if info.nc != nc:
             raise ModelLoadError(f"{path}: model has {info.nc} classes {info.names}, expected {nc}")
         if imgsz is not None and imgsz != info.imgsz:
@@ -464,5 +466,6 @@ def _direct_scorer(info: ModelInfo, drop_ids: tuple[int, ...]):
     if info.meta.get("grouping", "eq11") != "eq11":
         raise ModelLoadError(f"{info.path}: score needs a model of Eq. 11 classes, "
                              f"not grouping={info.meta.get('grouping')!r}")
-    l, th, n = int(info.meta.get("l", 16)), float(info.meta.get("th", 0.25)), int(info.meta.get("n", 33))
+    meta = info.meta
+    l, th, n = int(meta.get("l", 16)), float(meta.get("th", 0.25)), int(meta.get("n", 33))
     return GgcmFilter(classes=[i + 1 for i in drop_ids], l=l, th=th, n=n)

@@ -312,7 +312,7 @@ def export_onnx(
 
 
 def _dataset_meta(yolo) -> dict[str, str]:
-    """l, th, n, grouping, labels, cell, max_iou, tiles of the weights' training set (its data.yaml)."""
+    """l, th, n, grouping, labels, cell, max_iou, tiles of the weights' training set."""
     import yaml
 
     data = (getattr(yolo, "ckpt", None) or {}).get("train_args", {}).get("data")

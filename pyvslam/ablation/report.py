@@ -256,15 +256,16 @@ def _keypoint_lines(plan: Plan, outcomes: list[dict[str, Any] | None], seq: str)
     for job, o in zip(plan.jobs(), outcomes):
         if job.sequence == seq and o and o.get("keypoints"):
             found.setdefault(job.filter.label, []).append(o["keypoints"])
+    def median_pct(scores: list[dict[str, Any]], key: str) -> str:
+        vals = [s[key] for s in scores if s.get(key) is not None]
+        return f"{100 * float(np.median(vals)):.1f} %" if vals else "-"
+
     lines = []
     for label, scores in found.items():
-        def med(key: str) -> str:
-            vals = [s[key] for s in scores if s.get(key) is not None]
-            return f"{100 * float(np.median(vals)):.1f} %" if vals else "-"
-
-        lines.append(f"- `{label}`: keypoint-level precision {med('precision')}, recall "
-                     f"{med('recall')} against the direct GGCM-E classes of the dropped class "
-                     f"(median of {len(scores)} runs; every run's in `runs.csv`).")
+        lines.append(f"- `{label}`: keypoint-level precision {median_pct(scores, 'precision')}, "
+                     f"recall {median_pct(scores, 'recall')} against the direct GGCM-E classes "
+                     f"of the dropped class (median of {len(scores)} runs; each run's in "
+                     "`runs.csv`).")
     return lines + [""] if lines else []
 
 
