@@ -12,6 +12,11 @@ wall-clock budget and epochs, and its validation P/R/mAP@0.5:
 - ``raw16``: region labels, the 16 raw GGCM-E counts as classes (Table 1's "16 classes");
 - ``i16``: the paper's labels (a box at each semantic patch of a RANSAC inlier), l = 16.
 
+Each Eq. 11 variant is also exported to ONNX and scored keypoint by keypoint on the KITTI 06 clip,
+which no variant trains on (``python -m semantic_filter val --model --clip``: the filter drops
+the top class, C = 5, 6, 7 for l = 9, 16, 25, at ``--conf``): precision is the share of the dropped
+keypoints whose own patch is of that class, recall the share of that class's keypoints dropped.
+
 Everything is resumable: a dataset already built is reused, and a training run interrupted (or
 stopped by its budget) goes on where it stopped when the command is run again. The table is
 printed and written to ``OUT/table1.md`` with the paper's figures beside ours.
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 #: name -> (dataset options, the paper's mAP@0.5 % for that l and grouping)
@@ -59,24 +65,49 @@ def run_variant(name: str, args: argparse.Namespace) -> dict:
                    **RECIPE)
     overall = result["metrics"][0]
     summary = json.loads((data / "summary.json").read_text())
+    kp = keypoint_level(result["weights"], args, len(summary["names"]), options) or {}
     return {"variant": name, "labels": options["labels"], "l": options["l"],
             "grouping": options["grouping"], "classes": len(summary["names"]),
             "train_tiles": summary["frames"]["train"], "val_tiles": summary["frames"]["val"],
             "precision": overall["precision"], "recall": overall["recall"],
             "map50": overall["map50"], "paper_map50": paper, "spent_s": result["spent_s"],
-            "weights": result["weights"]}
+            "weights": result["weights"], "kp_precision": kp.get("precision"),
+            "kp_recall": kp.get("recall")}
+
+
+def keypoint_level(weights: str, args: argparse.Namespace, nc: int, options: dict) -> dict | None:
+    """Keypoint-level P/R of the top Eq. 11 class on the unseen KITTI 06 clip (None for raw)."""
+    if options["grouping"] != "eq11":
+        return None
+    from pyvslam.datasets import open_sequence
+    from semantic_filter.yolo_onnx import YoloFilter
+    from semantic_filter.yolo_regions import odometry_extractor, score_filter
+    from semantic_filter.yolo_train import export_onnx
+
+    onnx = Path(weights).with_suffix(".onnx")
+    export_onnx(weights, onnx, imgsz=args.imgsz)
+    flt = YoloFilter(onnx, classes=str(nc), nc=nc, conf=args.conf)
+    seq = open_sequence("KITTI/06", data_root=args.data_root)
+    frames = ((f.index, f.image) for i, f in enumerate(seq) if i % 4 == 0)
+    score = score_filter(flt, frames, odometry_extractor(), (nc,), l=options["l"])
+    return score.to_json()
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| variant | labels | l | classes | train / val tiles | P % | R % | mAP@0.5 % "
-             "| paper mAP@0.5 % | hours |", "|---|---|---|---|---|---|---|---|---|---|"]
+    head = ("| variant | labels | l | classes | train / val tiles | P % | R % | mAP@0.5 % "
+            "| paper mAP@0.5 % | hours | KITTI 06 keypoints: P % | R % |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['variant']} | {r['labels']} | {r['l']} | {r['classes']} ({r['grouping']}) "
             f"| {r['train_tiles']} / {r['val_tiles']} | {100 * r['precision']:.1f} "
             f"| {100 * r['recall']:.1f} | {100 * r['map50']:.1f} | {r['paper_map50']:.1f} "
-            f"| {r['spent_s'] / 3600:.2f} |")
+            f"| {r['spent_s'] / 3600:.2f} | {_pct(r['kp_precision'])} | {_pct(r['kp_recall'])} |")
     return "\n".join(lines)
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None or math.isnan(x) else f"{100 * x:.1f}"
 
 
 def main() -> None:
@@ -87,6 +118,7 @@ def main() -> None:
     p.add_argument("--budget-hours", type=float, default=0.2, help="per variant")
     p.add_argument("--epochs", type=int, default=2, help="per variant (the schedule's length)")
     p.add_argument("--imgsz", type=int, default=192)
+    p.add_argument("--conf", type=float, default=0.1, help="threshold of the keypoint scores")
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
