@@ -31,7 +31,7 @@ from .yolo_dataset import square_tiles  # the training set's tiling, to cut fram
 
 log = logging.getLogger(__name__)
 
-MODEL_NAME = "ggcm_yolov8n_320.onnx"
+MODEL_NAME = "ggcm_yolov8n_192.onnx"
 _PACKAGE_DIR = Path(__file__).resolve().parent  # semantic_filter/
 
 

@@ -27,10 +27,12 @@ def kitti(shared_data):
 
 def test_shipped_model_describes_itself():
     _, info = load_model(DEFAULT_MODEL)
-    assert info.imgsz == 320
+    assert info.imgsz == 192 and info.batched  # a frame's tiles go through as one batch
     assert info.names == {i: f"class{i + 1}" for i in range(6)}
     assert info.meta["nc"] == "6" and info.meta["l"] == "16" and info.meta["th"] == "0.25"
-    assert info.tiles == "short_side" and info.meta["max_iou"] == "0.15"
+    assert info.tiles == "short_side" and info.meta["labels"] == "regions"
+    assert info.meta["cell"] == "32" and info.meta["conf"] == "0.1"
+    assert YoloFilter().detector.conf == 0.1  # the card's operating point is the default
     assert DEFAULT_MODEL.stat().st_size < 15 * 2**20
 
 
@@ -143,7 +145,9 @@ def test_a_frame_is_detected_tile_by_tile(kitti):
     at = 0
     for (x0, y0, side), part in zip(tiles, parts):
         got = whole.xyxy[at : at + len(part)]
-        assert np.allclose(got - [x0, y0, x0, y0], part.xyxy)  # shifted into frame pixels
+        # shifted into frame pixels; one batch of all tiles sums in another order than one tile
+        # alone, so the boxes agree to a thousandth of a pixel
+        assert np.allclose(got - [x0, y0, x0, y0], part.xyxy, atol=1e-3)
         assert (got[:, [0, 2]] >= x0).all() and (got[:, [0, 2]] <= x0 + side).all()
         assert np.array_equal(whole.cls[at : at + len(part)], part.cls)
         at += len(part)
@@ -160,7 +164,7 @@ def test_an_unknown_tiling_is_refused(kitti):
 
 
 def test_from_args_and_errors(tmp_path):
-    flt = YoloFilter.from_args({"conf": "0.4", "threads": "1", "classes": "6", "imgsz": "320"})
+    flt = YoloFilter.from_args({"conf": "0.4", "threads": "1", "classes": "6", "imgsz": "192"})
     assert flt.detector.conf == 0.4 and flt.drop_ids == (5,)
     with pytest.raises(ValueError, match="unknown yolo filter argument"):
         YoloFilter.from_args({"modle": "x.onnx"})
