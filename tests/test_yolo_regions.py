@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from semantic_filter.yolo_dataset import DatasetBuildError, build_dataset, split_by_block
+from semantic_filter.yolo_onnx import DEFAULT_MODEL
 from semantic_filter.yolo_regions import (
     KeypointScore,
     cell_classes,
@@ -141,3 +142,19 @@ def test_score_filter_against_the_direct_classes():
     # the padding (224 of 256 per frame, printed by keypoint_classes); the right half has none.
     assert (score.tp, score.fp, score.fn) == (2 * 224, 2 * 32, 0)
     assert score.tp + score.fp + score.fn + score.tn == 2 * 16 * 32
+
+
+def test_the_shipped_model_finds_class_6_on_a_clip_it_never_saw(shared_data, capsys):
+    """KITTI 06 is in no training set of the shipped model; every 10th frame, 2000 keypoints."""
+    import json
+
+    from semantic_filter.__main__ import main
+
+    assert main(["val", "--model", str(DEFAULT_MODEL), "--clip", "KITTI/06", "--data-root",
+                 str(shared_data), "--every", "10"]) == 0
+    got = json.loads(capsys.readouterr().out)["results"][0]
+    assert got["conf"] == 0.1 and got["classes"] == [6]  # the model's own operating point
+    score = got["all"]
+    assert score["tp"] + score["fp"] + score["fn"] + score["tn"] == 6 * 2000
+    # measured: recall 0.784 at precision 0.770 (69 % of these keypoints are class 6)
+    assert score["recall"] >= 0.65 and score["precision"] >= 0.72
