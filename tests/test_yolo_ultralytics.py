@@ -37,8 +37,9 @@ def test_same_boxes_as_ultralytics_predict(shared_data, tmp_path):
         frame = open_sequence(name, data_root=shared_data).frame(index).image
         for tile in square_tiles(frame.shape[1], frame.shape[0]):  # the model sees tiles
             gray = np.ascontiguousarray(crop(frame, tile))
-            res = reference.predict(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), imgsz=320, conf=CONF,
-                                    iou=0.7, device="cpu", verbose=False)[0]
+            res = reference.predict(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR),
+                                    imgsz=flt.detector.info.imgsz, conf=CONF, iou=0.7,
+                                    device="cpu", verbose=False)[0]
             ref_xyxy, ref_conf = res.boxes.xyxy.numpy(), res.boxes.conf.numpy()
             ref_cls = res.boxes.cls.numpy().astype(np.int64)
             det = flt.detector(gray)
