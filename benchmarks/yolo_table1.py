@@ -1,11 +1,12 @@
 """The paper's Table 1 with our data: mAP@0.5 by l and grouping, each trained with the same budget.
 
     python benchmarks/yolo_table1.py --data-root ../shared/data --synth DIR [DIR ...] \
-        --out /work/t1 --budget-hours 0.2 [--variants r9 r16 r25 raw16 i16]
+        --out /work/t1 --epochs 2 --budget-hours 1 [--fraction 0.5] [--variants r9 r16 ...]
 
 Each variant is a dataset (``python -m semantic_filter dataset``, square tiles, split by blocks of
 30 frames with a 5-frame gap), a YOLOv8n trained from scratch on it at imgsz 192 for the same
-wall-clock budget and epochs, and its validation P/R/mAP@0.5:
+epochs on the same share of its training set (a wall-clock budget, the same for all, stops a
+variant early only if it is reached), and its validation P/R/mAP@0.5:
 
 - ``r9``, ``r16``, ``r25``: region labels (every keypoint's patch class, boxes over cells of one
   class), Eq. 11 classes at l = 9, 16, 25 (5, 6, 7 classes);
@@ -62,7 +63,7 @@ def run_variant(name: str, args: argparse.Namespace) -> dict:
                        tiles=True, block=30, gap=5, **options)
     result = train(data, epochs=args.epochs, imgsz=args.imgsz, batch=32,
                    out=args.out / f"train_{name}", budget_hours=args.budget_hours, resume=True,
-                   **RECIPE)
+                   fraction=args.fraction, **RECIPE)
     overall = result["metrics"][0]
     summary = json.loads((data / "summary.json").read_text())
     kp = keypoint_level(result["weights"], args, len(summary["names"]), options) or {}
@@ -115,8 +116,10 @@ def main() -> None:
     p.add_argument("--data-root", required=True)
     p.add_argument("--synth", nargs="*", default=[], help="folders from `pyvslam synth --out`")
     p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--budget-hours", type=float, default=0.2, help="per variant")
+    p.add_argument("--budget-hours", type=float, default=1.0, help="per variant")
     p.add_argument("--epochs", type=int, default=2, help="per variant (the schedule's length)")
+    p.add_argument("--fraction", type=float, default=1.0,
+                   help="train on this share of each training set (ultralytics' fraction)")
     p.add_argument("--imgsz", type=int, default=192)
     p.add_argument("--conf", type=float, default=0.1, help="threshold of the keypoint scores")
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))

@@ -223,6 +223,7 @@ def train(
     saved = last.with_name("resume.pt")
     budget = _Budget(out / "budget.json", budget_hours)
     done = resume and saved.is_file() and _finished(saved)
+    final: dict = {}  # the validation ultralytics ends a training run with
     if not done and not budget.exhausted():
         args = dict(data=str(data_yaml), epochs=epochs, imgsz=imgsz, device=device, batch=batch,
                     workers=workers, seed=seed, project=str(out), name="train", exist_ok=True,
@@ -234,12 +235,19 @@ def train(
         else:
             yolo = _yolo()(model)
         budget.attach(yolo)
+        yolo.add_callback("on_train_end", lambda t: final.update(metrics=t.validator.metrics))
         with budget:
             yolo.train(**args)
     if not last.is_file():
         raise TrainingError(f"{out}: no last.pt was written (the budget was spent before an epoch)")
-    rows = validate(last, data_yaml, imgsz=imgsz, device=device, out=out,
-                    max_det=int(overrides.get("max_det", MAX_DET)))
+    if final.get("metrics") is not None and _same_weights(last, last.with_name("best.pt")):
+        # ultralytics' last act was to validate best.pt; with the same weights as last.pt
+        # (so after ``val=False``, which validates the final epoch only) that is last.pt's.
+        rows = metrics_table(final["metrics"])
+        _write_metrics(out, rows)
+    else:
+        rows = validate(last, data_yaml, imgsz=imgsz, device=device, out=out,
+                        max_det=int(overrides.get("max_det", MAX_DET)))
     return {"weights": str(last), "metrics": [asdict(r) for r in rows],
             "spent_s": round(budget.now_spent, 1)}
 
@@ -268,10 +276,26 @@ def validate(
                    plots=False, project=str(out), name="val", exist_ok=True, verbose=False,
                    max_det=max_det)
     rows = metrics_table(res)
-    (out / "metrics.json").write_text(json.dumps([asdict(r) for r in rows], indent=2))
-    (out / "metrics.md").write_text(format_table(rows) + "\n")
+    _write_metrics(out, rows)
     log.info("validation of %s:\n%s", weights, format_table(rows))
     return rows
+
+
+def _write_metrics(out: Path, rows: list[ClassMetrics]) -> None:
+    (out / "metrics.json").write_text(json.dumps([asdict(r) for r in rows], indent=2))
+    (out / "metrics.md").write_text(format_table(rows) + "\n")
+
+
+def _same_weights(a: Path, b: Path) -> bool:
+    """Whether two checkpoints hold the same network weights."""
+    import torch
+
+    if not (a.is_file() and b.is_file()):
+        return False
+    sa, sb = (torch.load(str(f), map_location="cpu", weights_only=False) for f in (a, b))
+    ma, mb = (c.get("ema") or c.get("model") for c in (sa, sb))
+    da, db = ma.state_dict(), mb.state_dict()
+    return da.keys() == db.keys() and all(torch.equal(da[k], db[k]) for k in da)
 
 
 def export_onnx(
