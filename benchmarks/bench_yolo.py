@@ -2,6 +2,7 @@
 
     python benchmarks/bench_yolo.py --data-root ../shared/data [--threads 2] [--frames 60] [--model M]
     python benchmarks/bench_yolo.py --data-root ../shared/data --ate --every 1 3
+    python benchmarks/bench_yolo.py --data-root ../shared/data --whole --rounds 3   # tiles vs strip
 
 Speed: milliseconds per KITTI 07 frame (1226 x 370) of ``YoloFilter.keep`` on 2000 keypoints
 (tiling + letterbox + network + decode + mask), after 5 warm-up frames; median and 90th
@@ -20,12 +21,13 @@ import time
 import numpy as np
 
 
-def speed(data_root: str, threads: int, frames: int, every: int, model: str | None = None) -> dict:
+def speed(data_root: str, threads: int, frames: int, every: int, model: str | None = None,
+          whole: bool = False) -> dict:
     from pyvslam.datasets import open_sequence
     from semantic_filter.yolo_onnx import YoloFilter
 
     seq = open_sequence("KITTI/07", data_root=data_root)
-    flt = YoloFilter(model, threads=threads, every=every)
+    flt = YoloFilter(model, threads=threads, every=every, whole=whole)
     rng = np.random.default_rng(0)
     images = [seq.frame(i).image for i in range(min(frames + 5, len(seq)))]
     h, w = images[0].shape
@@ -40,7 +42,7 @@ def speed(data_root: str, threads: int, frames: int, every: int, model: str | No
     t = np.asarray(times)
     tile = _tile_ms(flt, images[0])
     info = flt.detector.info
-    return {"model": str(info.path), "imgsz": info.imgsz, "batched": info.batched,
+    return {"model": str(info.path), "imgsz": info.imgsz, "batched": info.batched, "whole": whole,
             "frames": len(t), "threads": threads, "every": every, "tiles": info.tiles,
             "tile_median_ms": tile,
             "median_ms": round(float(np.median(t)), 2), "p90_ms": round(float(np.percentile(t, 90)), 2),
@@ -78,11 +80,17 @@ def main() -> None:
     p.add_argument("--every", type=int, nargs="+", default=[1])
     p.add_argument("--ate", action="store_true", help="also run the VO for each --every")
     p.add_argument("--model", help="an ONNX model (default: the shipped one)")
+    p.add_argument("--whole", action="store_true",
+                   help="also time the whole frame as one strip (whole=1), alternating rounds")
+    p.add_argument("--rounds", type=int, default=1, help="rounds of each way")
     args = p.parse_args()
     if args.ate:
         print(json.dumps(ate(args.data_root, None)))
     for k in args.every:
-        print(json.dumps(speed(args.data_root, args.threads, args.frames, k, args.model)))
+        for _ in range(args.rounds):
+            for whole in (False, True) if args.whole else (False,):
+                print(json.dumps(speed(args.data_root, args.threads, args.frames, k, args.model,
+                                       whole)))
         if args.ate:
             print(json.dumps(ate(args.data_root, k)))
 

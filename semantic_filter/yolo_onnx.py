@@ -54,6 +54,7 @@ DEFAULT_MODEL = shipped_model()
 PAD_VALUE = 114  # ultralytics' letterbox grey
 MAX_WH = 7680  # ultralytics' class offset for class-wise NMS in one pass
 MAX_DET = 300
+STRIDE = 32  # YOLOv8's largest stride: a dynamic input's sides must be multiples of it
 
 
 class ModelLoadError(ValueError):
@@ -79,25 +80,26 @@ class Detections:
 
 
 def letterbox(
-    image: np.ndarray, imgsz: int
+    image: np.ndarray, imgsz: int | tuple[int, int]
 ) -> tuple[np.ndarray, tuple[float, float], tuple[int, int]]:
-    """Resize keeping aspect and pad to a square, the way ultralytics' ``LetterBox`` does.
+    """Resize keeping aspect and pad to the network input, the way ultralytics' ``LetterBox`` does.
 
     Args:
         image: (H, W) uint8 gray or (H, W, 3) uint8 BGR.
-        imgsz: side of the square network input, pixels.
+        imgsz: side of the square network input, or its ``(height, width)``, pixels.
 
     Returns:
-        (imgsz, imgsz, 3) uint8 BGR; the scales ``(gain_x, gain_y)`` (input px per image px,
-        per axis, because each resized side is rounded to whole pixels: ultralytics'
+        (h, w, 3) uint8 BGR at the input's size; the scales ``(gain_x, gain_y)`` (input px per
+        image px, per axis, because each resized side is rounded to whole pixels: ultralytics'
         ``scale_boxes`` undoes them separately); the ``(left, top)`` padding in input pixels.
     """
+    out_h, out_w = (imgsz, imgsz) if isinstance(imgsz, int) else imgsz
     if image.ndim == 2:
         image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)  # training images were gray PNGs read as BGR
     h, w = image.shape[:2]
-    gain = min(imgsz / h, imgsz / w)
+    gain = min(out_h / h, out_w / w)
     new_w, new_h = max(int(round(w * gain)), 1), max(int(round(h * gain)), 1)
-    dw, dh = (imgsz - new_w) / 2, (imgsz - new_h) / 2
+    dw, dh = (out_w - new_w) / 2, (out_h - new_h) / 2
     if (new_w, new_h) != (w, h):
         image = cv2.resize(image, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
     # The -0.1/+0.1 split an odd padding the same way ultralytics does (one more pixel at the end).
@@ -107,6 +109,16 @@ def letterbox(
         image, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(PAD_VALUE,) * 3
     )
     return out, (new_w / w, new_h / h), (left, top)
+
+
+def strip_size(height: int, width: int, side: int) -> tuple[int, int]:
+    """The input ``(h, w)`` that shows a whole frame at the scale of its tiles: the short side
+    becomes ``side``, the long one the next multiple of the network's stride (32)."""
+    scale = side / min(height, width)
+    def up(x: int) -> int:
+        return int(np.ceil(x * scale / STRIDE) * STRIDE)
+
+    return (side, up(width)) if width >= height else (up(height), side)
 
 
 def to_blob(letterboxed: np.ndarray) -> np.ndarray:
@@ -187,6 +199,7 @@ class ModelInfo:
     names: dict[int, str]
     meta: dict[str, str]
     batched: bool = False  # a dynamic batch axis: a frame's tiles go through in one run
+    dynamic_size: bool = False  # dynamic image axes: a whole frame can go through as a strip
 
     @property
     def nc(self) -> int:
@@ -200,7 +213,8 @@ class ModelInfo:
 
 def _input_side(path: Path, shape: list, meta: dict[str, str]) -> tuple[int, bool]:
     """``(side, batched)`` of a Bx3xSxS input: B is 1 or dynamic; S is fixed, or dynamic and
-    then read from the metadata's ``imgsz`` (ultralytics' ``dynamic=True`` frees all axes)."""
+    then read from the metadata's ``imgsz`` (ultralytics' ``dynamic=True`` frees all axes; a
+    dynamic S is what :meth:`Detector.detect_strip` needs)."""
     if len(shape) != 4 or shape[1] != 3:
         raise ModelLoadError(f"{path}: expected a Bx3xSxS input, got {shape}")
     batch, h, w = shape[0], shape[2], shape[3]
@@ -224,6 +238,7 @@ def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
     meta = dict(session.get_modelmeta().custom_metadata_map)
     inp, out = session.get_inputs()[0], session.get_outputs()[0]
     side, batched = _input_side(path, list(inp.shape), meta)
+    dynamic_size = not all(isinstance(d, int) for d in inp.shape[2:])
     if "names" not in meta:
         raise ModelLoadError(f"{path}: metadata has no 'names'; export it with semantic_filter export")
     try:
@@ -238,7 +253,8 @@ def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
             f"{path}: output {out.shape} does not fit {len(names)} classes (expected (B, "
             f"{4 + len(names)}, N))"
         )
-    return ModelInfo(path=path, imgsz=side, names=names, meta=meta, batched=batched)
+    return ModelInfo(path=path, imgsz=side, names=names, meta=meta, batched=batched,
+                     dynamic_size=dynamic_size)
 
 
 def load_model(path: str | Path, threads: int = 2) -> tuple[ort.InferenceSession, ModelInfo]:
@@ -268,9 +284,16 @@ def load_model(path: str | Path, threads: int = 2) -> tuple[ort.InferenceSession
 class Detector:
     """An ONNX YOLOv8 detector: image in, :class:`Detections` out."""
 
-    def __init__(self, path: str | Path, threads: int = 2, conf: float = 0.25, iou: float = 0.7):
+    def __init__(
+        self, path: str | Path, threads: int = 2, conf: float = 0.25, iou: float = 0.7,
+        whole: bool = False,
+    ):
         self.session, self.info = load_model(path, threads)
         self.conf, self.iou = conf, iou
+        self.whole = whole
+        if whole and not self.info.dynamic_size:
+            raise ModelLoadError(f"{self.info.path}: whole=1 needs dynamic image axes; the input "
+                                 f"is fixed at {self.info.imgsz} px (export it again)")
         self._input = self.session.get_inputs()[0].name
 
     def __call__(self, image: np.ndarray) -> Detections:
@@ -304,12 +327,28 @@ class Detector:
         if self.info.tiles != "short_side":
             raise ModelLoadError(f"{self.info.path}: metadata tiles={self.info.tiles!r}: "
                                  "expected 'none' or 'short_side'")
+        if self.whole:
+            return self.detect_strip(image)
         h, w = image.shape[:2]
         tiles = square_tiles(w, h)
         found = self.detect_many([image[y0 : y0 + s, x0 : x0 + s] for x0, y0, s in tiles])
         parts = [(det.xyxy + np.array([x0, y0, x0, y0], np.float32), det.conf, det.cls)
                  for det, (x0, y0, _) in zip(found, tiles)]
         return Detections(*(np.concatenate([p[k] for p in parts]) for k in range(3)))
+
+
+    def detect_strip(self, image: np.ndarray) -> Detections:
+        """Detect in a whole frame in one network run, at the scale of its tiles.
+
+        A model with dynamic image axes sees the frame scaled so that its short side is the
+        model's side, as each tile is (:func:`strip_size`: 192 x 640 for a KITTI frame at
+        imgsz 192): the same scale, no overlapping tiles, 17 % fewer pixels than 4 tiles, and
+        no tile borders inside the frame.
+        """
+        size = strip_size(image.shape[0], image.shape[1], self.info.imgsz)
+        boxed, gain, pad = letterbox(image, size)
+        (output,) = self.session.run(None, {self._input: to_blob(boxed)})
+        return decode(output, gain, pad, image.shape[:2], self.conf, self.iou)
 
 
 def _parse_classes(text: str, nc: int) -> tuple[int, ...]:
@@ -337,6 +376,8 @@ class YoloFilter:
         imgsz: the network input side the model must have; ``None`` takes the model's.
         threads: onnxruntime intra-op threads.
         every: run the detector on every k-th new image and reuse its mask in between.
+        whole: run a tiled model once on the whole frame at the tiles' scale
+            (:meth:`Detector.detect_strip`) instead of once per tile; needs dynamic image axes.
         score: also give every keypoint its direct GGCM-E class (the model's n, l, th) and
             report, per frame, how the drops agree with it (``stats()["keypoints"]``: tp, fp,
             fn, tn); the drops themselves do not change. About 4 ms per 2000 keypoints.
@@ -355,6 +396,7 @@ class YoloFilter:
         threads: int = 2,
         every: int = 1,
         score: bool = False,
+        whole: bool = False,
     ) -> None:
         path = Path(model) if model is not None else DEFAULT_MODEL
         if every < 1:
@@ -364,7 +406,7 @@ class YoloFilter:
         for key, value in (("conf", 0.0 if conf is None else conf), ("iou", iou)):
             if not 0.0 <= value <= 1.0:  # a score and an overlap: NaN fails this too
                 raise ValueError(f"{key}={value}: expected a number in [0, 1]")
-        self.detector = Detector(path, threads=threads, iou=iou)
+        self.detector = Detector(path, threads=threads, iou=iou, whole=whole)
         info = self.detector.info
         self.detector.conf = float(info.meta.get("conf", 0.25)) if conf is None else conf
         if info.nc != nc:
@@ -384,7 +426,8 @@ class YoloFilter:
     @classmethod
     def from_args(cls, args: dict[str, str]) -> YoloFilter:
         """Build from ``--filter-arg key=value`` strings (keys: the constructor's arguments)."""
-        allowed = {"model", "classes", "nc", "conf", "iou", "imgsz", "threads", "every", "score"}
+        allowed = {"model", "classes", "nc", "conf", "iou", "imgsz", "threads", "every", "score",
+                   "whole"}
         unknown = sorted(set(args) - allowed)
         if unknown:
             raise ValueError(f"unknown yolo filter argument(s) {unknown}; allowed: {sorted(allowed)}")
@@ -395,11 +438,12 @@ class YoloFilter:
         for key in ("conf", "iou"):
             if key in args:
                 kw[key] = float(args[key])
-        if "score" in args:
-            flag = str(args["score"]).strip().lower()
-            if flag not in ("0", "1", "true", "false"):
-                raise ValueError(f"score={args['score']!r}: expected 0, 1, true or false")
-            kw["score"] = flag in ("1", "true")
+        for key in ("score", "whole"):
+            if key in args:
+                flag = str(args[key]).strip().lower()
+                if flag not in ("0", "1", "true", "false"):
+                    raise ValueError(f"{key}={args[key]!r}: expected 0, 1, true or false")
+                kw[key] = flag in ("1", "true")
         return cls(**kw)  # type: ignore[arg-type]
 
     def _update(self, image: np.ndarray) -> np.ndarray:

@@ -153,6 +153,32 @@ def test_a_frame_is_detected_tile_by_tile(kitti):
         at += len(part)
 
 
+def test_a_whole_frame_as_one_strip_drops_nearly_what_the_tiles_drop(kitti, monkeypatch):
+    import dataclasses
+
+    import semantic_filter.yolo_onnx as yolo_onnx
+
+    assert yolo_onnx.strip_size(370, 1226, 192) == (192, 640)
+    assert yolo_onnx.strip_size(640, 480, 192) == (256, 192)  # portrait: the height grows
+    tiles, whole = YoloFilter(), YoloFilter.from_args({"whole": "1"})
+    rng = np.random.default_rng(0)
+    agree = []
+    for i in (0, 48, 96, 144):
+        image = kitti.frame(i).image
+        pts = np.column_stack([rng.uniform(0, 1225, 2000), rng.uniform(0, 369, 2000)])
+        pts, sizes = pts.astype(np.float32), np.ones(2000, np.float32)
+        agree.append((tiles.keep(image, pts, sizes) == whole.keep(image, pts, sizes)).mean())
+    # measured 0.902-0.950 over every 16th frame: the same scale, other context at tile seams
+    assert min(agree) >= 0.85
+    det = whole.detector.detect_strip(kitti.frame(0).image)
+    assert len(det) > 0 and det.xyxy[:, 2].max() <= 1226 and det.xyxy[:, 3].max() <= 370
+    # a model whose input is fixed cannot take a strip
+    fixed = dataclasses.replace(whole.detector.info, dynamic_size=False)
+    monkeypatch.setattr(yolo_onnx, "load_model", lambda path, threads: (None, fixed))
+    with pytest.raises(ModelLoadError, match="whole=1 needs dynamic image axes"):
+        yolo_onnx.Detector(DEFAULT_MODEL, whole=True)
+
+
 def test_an_unknown_tiling_is_refused(kitti):
     import dataclasses
 
