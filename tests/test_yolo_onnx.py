@@ -156,7 +156,7 @@ def test_a_frame_is_detected_tile_by_tile(kitti):
 def test_a_whole_frame_as_one_strip_drops_nearly_what_the_tiles_drop(kitti, monkeypatch):
     import dataclasses
 
-    import semantic_filter.yolo_onnx as yolo_onnx
+    from semantic_filter import yolo_onnx
 
     assert yolo_onnx.strip_size(370, 1226, 192) == (192, 640)
     assert yolo_onnx.strip_size(640, 480, 192) == (256, 192)  # portrait: the height grows
