@@ -34,7 +34,8 @@ CELL_PX = 32
 
 
 def odometry_extractor(n_features: int = 2000):
-    """The odometry's own keypoint detector (ORB over its grid, default settings)."""
+    """The odometry's own keypoint detector (ORB over its grid, default settings): the labels
+    and the scores are about the keypoints the odometry detects, so they come from its code."""
     from pyvslam.config import FeatureConfig
     from pyvslam.frontend.features import OrbExtractor
 
