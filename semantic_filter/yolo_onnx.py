@@ -28,6 +28,7 @@ os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
 import onnxruntime as ort
 
 from .yolo_dataset import square_tiles  # the training set's tiling, to cut frames the same way
+from .yolo_regions import KeypointScore
 
 log = logging.getLogger(__name__)
 
@@ -211,8 +212,8 @@ class ModelInfo:
         return self.meta.get("tiles", "none")
 
 
-def _input_side(path: Path, shape: list, meta: dict[str, str]) -> tuple[int, bool]:
-    """``(side, batched)`` of a Bx3xSxS input: B is 1 or dynamic; S is fixed, or dynamic and
+def _input_side(path: Path, shape: list, meta: dict[str, str]) -> tuple[int, bool, bool]:
+    """``(side, batched, dynamic_size)`` of a Bx3xSxS input: B is 1 or dynamic; S is fixed, or dynamic and
     then read from the metadata's ``imgsz`` (ultralytics' ``dynamic=True`` frees all axes; a
     dynamic S is what :meth:`Detector.detect_strip` needs)."""
     if len(shape) != 4 or shape[1] != 3:
@@ -224,21 +225,20 @@ def _input_side(path: Path, shape: list, meta: dict[str, str]) -> tuple[int, boo
     if isinstance(h, int) and isinstance(w, int):
         if h != w:
             raise ModelLoadError(f"{path}: expected a square input, got {shape}")
-        return h, batched
+        return h, batched, False
     try:
         sides = ast.literal_eval(meta.get("imgsz", ""))
         side = int(sides[0] if isinstance(sides, (list, tuple)) else sides)
     except (ValueError, SyntaxError, TypeError, IndexError):
         raise ModelLoadError(f"{path}: input {shape} is dynamic and metadata has no imgsz") from None
-    return side, batched
+    return side, batched, True
 
 
 def _read_info(path: Path, session: ort.InferenceSession) -> ModelInfo:
     """Check the input (1x3xSxS or Bx3xSxS) and that the metadata's class count fits the output."""
     meta = dict(session.get_modelmeta().custom_metadata_map)
     inp, out = session.get_inputs()[0], session.get_outputs()[0]
-    side, batched = _input_side(path, list(inp.shape), meta)
-    dynamic_size = not all(isinstance(d, int) for d in inp.shape[2:])
+    side, batched, dynamic_size = _input_side(path, list(inp.shape), meta)
     if "names" not in meta:
         raise ModelLoadError(f"{path}: metadata has no 'names'; export it with semantic_filter export")
     try:
@@ -300,9 +300,14 @@ class Detector:
         """Detect in one (H, W) gray or (H, W, 3) BGR uint8 image."""
         return self.detect_many([image])[0]
 
-    def detect_many(self, images: list[np.ndarray]) -> list[Detections]:
-        """Detect in several images: one network run for all where the model takes a batch."""
-        boxed = [letterbox(image, self.info.imgsz) for image in images]
+    def detect_many(
+        self, images: list[np.ndarray], size: int | tuple[int, int] | None = None
+    ) -> list[Detections]:
+        """Detect in several images: one network run for all where the model takes a batch.
+
+        ``size``: the network input they are letterboxed to (default the model's square side).
+        """
+        boxed = [letterbox(image, size or self.info.imgsz) for image in images]
         blobs = [to_blob(b) for b, _, _ in boxed]
         if self.info.batched:
             (outputs,) = self.session.run(None, {self._input: np.concatenate(blobs)})
@@ -345,10 +350,7 @@ class Detector:
         imgsz 192): the same scale, no overlapping tiles, 17 % fewer pixels than 4 tiles, and
         no tile borders inside the frame.
         """
-        size = strip_size(image.shape[0], image.shape[1], self.info.imgsz)
-        boxed, gain, pad = letterbox(image, size)
-        (output,) = self.session.run(None, {self._input: to_blob(boxed)})
-        return decode(output, gain, pad, image.shape[:2], self.conf, self.iou)
+        return self.detect_many([image], strip_size(*image.shape[:2], self.info.imgsz))[0]
 
 
 def _parse_classes(text: str, nc: int) -> tuple[int, ...]:
@@ -484,9 +486,8 @@ class YoloFilter:
         self._dropped = int((~kept).sum())
         if self._scorer is not None:
             target = ~self._scorer.keep(image, xy, sizes)  # the direct filter drops the targets
-            d = ~kept
-            self._score = {"tp": int((d & target).sum()), "fp": int((d & ~target).sum()),
-                           "fn": int((~d & target).sum()), "tn": int((~d & ~target).sum())}
+            score = KeypointScore.of(~kept, target)
+            self._score = {"tp": score.tp, "fp": score.fp, "fn": score.fn, "tn": score.tn}
         return kept
 
     def stats(self) -> dict:
