@@ -16,6 +16,7 @@ PRINCIPAL_MARGIN_PX = 1.0  # cx, cy within the image, give or take a pixel-centr
 MAX_FOV_DEG = 170.0  # a pinhole projection of a wider view (fx < ~0.044 width) is useless
 # |k1|, |k2|, |p1|, |p2|, |k3|: calibrated non-fisheye lenses stay well inside these
 DIST_LIMITS = (10.0, 10.0, 1.0, 1.0, 10.0)
+MAX_READOUT_S = 1.0  # a rolling shutter reads a frame out within the frame: well under a second
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,8 @@ class Camera:
         width, height: image size in pixels.
         fx, fy, cx, cy: focal lengths and principal point in pixels.
         dist: (k1, k2, p1, p2, k3) distortion coefficients; all zero for rectified images.
+        readout_s: rolling shutter: seconds from the first row's exposure to the last one's;
+            0 for a global shutter (:mod:`pyvslam.frontend.shutter`).
     """
 
     width: int
@@ -35,17 +38,25 @@ class Camera:
     cx: float
     cy: float
     dist: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
+    readout_s: float = 0.0
 
     def __post_init__(self) -> None:
         values = (self.fx, self.fy, self.cx, self.cy, *self.dist)
         if not np.all(np.isfinite(values)):
             raise CameraError(f"camera intrinsics must be finite numbers, got {values}")
         if self.fx <= 0 or self.fy <= 0:
-            raise CameraError(f"camera focal length must be positive, got fx={self.fx} fy={self.fy}")
+            raise CameraError(
+                f"camera focal length must be positive, got fx={self.fx} fy={self.fy}"
+            )
         if self.width <= 0 or self.height <= 0:
             raise CameraError(f"camera image size must be positive, got {self.width}x{self.height}")
         if len(self.dist) != 5:
             raise CameraError(f"camera distortion needs 5 values (k1 k2 p1 p2 k3), got {self.dist}")
+        if not (np.isfinite(self.readout_s) and 0.0 <= self.readout_s < MAX_READOUT_S):
+            raise CameraError(
+                f"camera readout_s (rolling shutter) must be in [0, {MAX_READOUT_S:g}) seconds, "
+                f"got {self.readout_s}"
+            )
         self._check_plausible()
 
     def _check_plausible(self) -> None:
@@ -107,4 +118,5 @@ class Camera:
             cx=(self.cx + 0.5) * factor - 0.5,
             cy=(self.cy + 0.5) * factor - 0.5,
             dist=self.dist,
+            readout_s=self.readout_s,
         )

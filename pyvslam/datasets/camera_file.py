@@ -14,6 +14,7 @@ A file looks like::
     Camera.width: 1226
     Camera.height: 370
     Camera.fps: 10           # optional
+    Camera.readout_s: 0.0    # optional: a rolling shutter's readout time, seconds (not ORB-SLAM3's)
 
 The OpenCV ``%YAML:1.0`` header is not YAML 1.1, so it is blanked before parsing (keeping line
 numbers), and the file is read as a node tree so every message can name ``file:line``.
@@ -31,7 +32,7 @@ from ..camera import Camera
 from ..errors import CameraError, not_found
 
 REQUIRED = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "width", "height")
-OPTIONAL = ("k3", "fps")
+OPTIONAL = ("k3", "fps", "readout_s")
 PREFIXES = ("Camera.", "Camera1.")
 # ORB-SLAM3's Camera.type values this pinhole model reads ("Rectified": a rectified stereo
 # pair's left camera, pinhole without distortion); KannalaBrandt8 (fisheye) is not one.
@@ -84,6 +85,7 @@ def read_camera_settings(path: str | Path) -> CameraSettings:
             cx=values["cx"][0],
             cy=values["cy"][0],
             dist=(values["k1"][0], values["k2"][0], values["p1"][0], values["p2"][0], k3),
+            readout_s=values.get("readout_s", (0.0, None))[0],
         )
     except CameraError as exc:  # an implausible value: say which file holds it
         raise CameraError(f"{path}: {exc}") from None

@@ -46,7 +46,8 @@ def camera_for(
     """The camera of ``preset`` at ``width`` x ``height`` (default: the preset's size).
 
     The plain presets use a pinhole of 525 px focal length at 640 px width (about 63 deg wide);
-    the hand-held ones freiburg1's camera, distorted unless ``imaging`` turns distortion off.
+    the hand-held ones freiburg1's camera, distorted unless ``imaging`` turns distortion off,
+    with the rolling shutter's readout time of ``imaging`` (``Camera.readout_s``).
     """
     spec = get_preset(preset)
     width = spec.size[0] if width is None else width
@@ -54,7 +55,8 @@ def camera_for(
     if spec.camera is None:
         return pinhole_camera(width, height)
     imaging = spec.imaging if imaging is None else imaging
-    return spec.camera(width, height, imaging.distortion)
+    camera = spec.camera(width, height, imaging.distortion)
+    return dataclasses.replace(camera, readout_s=imaging.readout_s)
 
 
 # Peak memory of a render, measured with ru_maxrss on 2-frame renders (640x480: 237 MB,
@@ -295,9 +297,12 @@ def _camera_yaml(camera: Camera, spec: Preset) -> str:
     )
     if camera.is_distorted:
         text += f"Camera.k3: {k3!r}\n"
-    return text + (
+    text += (
         f"Camera.width: {camera.width}\nCamera.height: {camera.height}\nCamera.fps: {spec.fps:g}\n"
     )
+    if camera.readout_s > 0:  # pyvslam's own key: a rolling shutter's readout time
+        text += f"Camera.readout_s: {camera.readout_s!r}\n"
+    return text
 
 
 def _move_into_place(tmp: Path, out: Path) -> None:
