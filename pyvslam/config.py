@@ -221,6 +221,11 @@ class LoopConfig:
     # the loop's scale from the tracked points' depths and the RANSAC Sim(3)'s scale may differ
     # by this factor at most (a map whose scale has collapsed gives depths near zero)
     max_scale_disagreement: float = num(2.0, 1.0, 1e6, lo_open=True)
+    # a loop that turns the new keyframe by more than this is refused: the odometry's own
+    # rotation drift between two visits stays a few degrees (3.8 after the 16 m of
+    # room_handheld), while a place taken for another that looks the same (the same poster on
+    # two walls) turns it by tens (20.6 there). Not for merges: a new map has its own axes.
+    max_turn_deg: float = num(10.0, 0.0, 180.0, lo_open=True)
     # Levenberg-Marquardt iterations of the global bundle adjustment after a loop's pose
     # graph (every keyframe, every point); 0: none
     global_ba_iterations: int = num(10, 0, 1000)

@@ -38,7 +38,14 @@ import numpy as np
 from ..config import VOConfig
 from ..frontend.matching import match_brute_force
 from ..frontend.tracker import Tracker
-from ..geometry import invert, sim3_inverse, sim3_matrix, sim3_parts, transform
+from ..geometry import (
+    invert,
+    rotation_angle_deg,
+    sim3_inverse,
+    sim3_matrix,
+    sim3_parts,
+    transform,
+)
 from ..mapping.map import Keyframe, Landmarks, Map, landmarks
 from ..place.database import KeyframeDatabase, check_consistency, loop_candidates
 from ..place.database import relocalization_candidates as reloc_candidates
@@ -219,6 +226,13 @@ class PlaceRecognizer:
                 est.scale,
             )
             return None  # the two estimates of the scale: one of them is wrong
+        same_map = self._map_of[query.id] is self._map_of[match.id]
+        turn = rotation_angle_deg(sim3_parts(S_world_query)[1] @ query.T_world_cam[:3, :3].T)
+        if same_map and turn > cfg.max_turn_deg:
+            log.debug(
+                "place %d -> %d: the loop would turn it by %.1f deg", query.id, match.id, turn
+            )
+            return None  # more than the odometry drifts: a look-alike place
         S = sim3_inverse(match.T_world_cam) @ S_world_query
         log.debug(
             "place %d -> %d: %d matches, %d Sim(3) inliers (scale %.3f), %d tracked",
