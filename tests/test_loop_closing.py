@@ -96,3 +96,63 @@ def test_the_recording_shows_the_loop(runs):
     entities = read_rrd(runs["rrd"])
     (strips,) = entities["/world/none/loops"].values()
     assert strips == 1  # one line: the loop's two keyframes
+
+
+def _look_alike(turn_deg: float):
+    """A map whose keyframe 1 sees exactly what keyframe 0 saw, from 0.3 m to the side, while
+    the map holds it turned by ``turn_deg`` from where it stood (its points placed from that
+    pose): what the place recognizer meets where the same poster hangs on two walls."""
+    from pyvslam.geometry import project, transform
+    from pyvslam.mapping.map import Map
+    from pyvslam.types import Keypoints
+
+    rng = np.random.default_rng(5)
+    K = np.array([[520.0, 0, 319.5], [0, 520.0, 239.5], [0, 0, 1]])
+    world = np.c_[rng.uniform(-2, 2, (300, 2)), rng.uniform(3, 6, 300)]
+    desc = rng.integers(0, 256, (300, 32), dtype=np.uint8)
+    stood = np.eye(4)
+    stood[0, 3] = 0.3
+    held = stood.copy()
+    a = np.radians(turn_deg)
+    held[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+    the_map = Map()
+    for k, (T_true, T_held) in enumerate([(np.eye(4), np.eye(4)), (stood, held)]):
+        cam = transform(np.linalg.inv(T_true), world)
+        uv = project(K, cam)[0]
+        ids = the_map.add_points(transform(T_held, cam), desc, k, n_obs=0)
+        kps = Keypoints(
+            uv.astype(np.float32),
+            np.full(300, 31, np.float32),
+            np.zeros(300, np.int32),
+            np.zeros(300, np.float32),
+            np.ones(300, np.float32),
+            desc,
+        )
+        the_map.add_keyframe(k, float(k), T_held, kps, uv, ids)
+    return K, the_map, stood
+
+
+@pytest.mark.parametrize(
+    "turn_deg, max_turn_deg, accepted", [(20.0, 10.0, False), (20.0, 30.0, True), (5.0, 10.0, True)]
+)
+def test_a_loop_that_would_turn_the_camera_more_than_drift_does_is_refused(
+    turn_deg, max_turn_deg, accepted
+):
+    """The same view, held 20 degrees off: a look-alike, refused by the default
+    loop.max_turn_deg (10), accepted under 30; held 5 degrees off: a loop. An accepted loop
+    puts the keyframe back where it stood (to a millimetre)."""
+    from pyvslam.config import VOConfig, override
+    from pyvslam.loop.closing import PlaceRecognizer
+
+    K, the_map, stood = _look_alike(turn_deg)
+    config = override(VOConfig(), {"loop.max_turn_deg": max_turn_deg})
+    places = PlaceRecognizer(K, config, (640, 480), seed=0)
+    for kf in the_map.keyframes:
+        places.add(kf, the_map)
+    match0, query = the_map.keyframes
+    found = places.measure(query, match0)
+    assert (found is not None) == accepted
+    if accepted:
+        S = found.S_world_query
+        assert np.cbrt(np.linalg.det(S[:3, :3])) == pytest.approx(1.0, abs=1e-3)
+        np.testing.assert_allclose(S[:3, 3], stood[:3, 3], atol=1e-3)
