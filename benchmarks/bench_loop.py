@@ -3,6 +3,7 @@
 Usage:
     # loop closing: each seed with loop.enabled true and false, medians and ratio
     python benchmarks/bench_loop.py /path/to/rendered/loop_drive --seeds 0 1 2 3 4
+    python benchmarks/bench_loop.py /path/to/rendered/loop_room --config handheld
     # relocalization: frames 60-64 black against the uninterrupted run
     python benchmarks/bench_loop.py KITTI/07 --data-root ../shared/data --blackout 60-64
     # no false loop: loops reported on a sequence without revisits
@@ -26,11 +27,13 @@ SINGLE_THREAD = {"features.frontend_thread": False, "backend.helper_process": Fa
 
 
 def one_run(job: tuple) -> dict:
-    seq, data_root, seed, loop, blackout, sets, single = job
+    seq, data_root, seed, loop, blackout, sets, single, preset = job
     import pyvslam
     from pyvslam.config import parse_key_values
+    from pyvslam.configs import load_config_source
 
-    config = {"loop.enabled": loop, **parse_key_values(sets, "--set")}
+    config = load_config_source(preset) if preset else {}
+    config.update({"loop.enabled": loop, **parse_key_values(sets, "--set")})
     if single:
         config.update(SINGLE_THREAD)
     res = pyvslam.run(
@@ -61,27 +64,57 @@ def main() -> None:
     ap.add_argument("--blackout", default=None, metavar="FIRST-LAST")
     ap.add_argument("--only-on", action="store_true", help="only runs with loop closing on")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides key=value")
+    ap.add_argument("--config", default=None, help="a preset name (handheld) or a YAML file")
     ap.add_argument("--jobs", type=int, default=1)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     jobs = []
     for seed in args.seeds:
         if args.blackout:
-            jobs += [(args.sequence, args.data_root, seed, True, None, args.set, args.jobs > 1)]
             jobs += [
-                (args.sequence, args.data_root, seed, True, args.blackout, args.set, args.jobs > 1)
+                (
+                    args.sequence,
+                    args.data_root,
+                    seed,
+                    True,
+                    None,
+                    args.set,
+                    args.jobs > 1,
+                    args.config,
+                )
+            ]
+            jobs += [
+                (
+                    args.sequence,
+                    args.data_root,
+                    seed,
+                    True,
+                    args.blackout,
+                    args.set,
+                    args.jobs > 1,
+                    args.config,
+                )
             ]
         else:
             for loop in (True,) if args.only_on else (True, False):
                 jobs.append(
-                    (args.sequence, args.data_root, seed, loop, None, args.set, args.jobs > 1)
+                    (
+                        args.sequence,
+                        args.data_root,
+                        seed,
+                        loop,
+                        None,
+                        args.set,
+                        args.jobs > 1,
+                        args.config,
+                    )
                 )
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             rows = list(pool.map(one_run, jobs))
     else:
         rows = [one_run(j) for j in jobs]
-    print(f"{args.sequence}  sets={args.set}  jobs={args.jobs}")
+    print(f"{args.sequence}  config={args.config}  sets={args.set}  jobs={args.jobs}")
     print("seed loop blackout  posed   ATE m    seg loops merges reinit fps  losses")
     for r in rows:
         losses = ", ".join(
