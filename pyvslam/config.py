@@ -226,6 +226,10 @@ class LoopConfig:
     # room_handheld), while a place taken for another that looks the same (the same poster on
     # two walls) turns it by tens (20.6 there). Not for merges: a new map has its own axes.
     max_turn_deg: float = num(10.0, 0.0, 180.0, lo_open=True)
+    # successive keyframes that must find the same loop again, their corrections agreeing
+    # with the first one's (ORB-SLAM3 checks a place in the keyframes after it): a loop
+    # measured from few points once is not applied; 0: the first measurement is applied
+    confirmations: int = num(1, 0, 10)
     # Levenberg-Marquardt iterations of the global bundle adjustment after a loop's pose
     # graph (every keyframe, every point); 0: none
     global_ba_iterations: int = num(10, 0, 1000)

@@ -156,3 +156,30 @@ def test_a_loop_that_would_turn_the_camera_more_than_drift_does_is_refused(
         S = found.S_world_query
         assert np.cbrt(np.linalg.det(S[:3, :3])) == pytest.approx(1.0, abs=1e-3)
         np.testing.assert_allclose(S[:3, 3], stood[:3, 3], atol=1e-3)
+
+
+def test_two_loop_corrections_agree_when_they_move_the_map_alike():
+    """A loop is applied once a second keyframe's correction says the same (within 3 degrees,
+    10 % of scale and a tenth of the scene depth where it puts the camera)."""
+    from pyvslam.geometry import sim3_matrix
+    from pyvslam.loop.closing import corrections_agree
+
+    def turn(deg):
+        a = np.radians(deg)
+        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+    centre, depth = np.array([2.0, 0.0, 1.0]), 3.0
+    C = sim3_matrix(1.2, turn(5.0), np.array([0.5, 0.0, 0.0]))
+    assert corrections_agree(
+        C, sim3_matrix(1.21, turn(6.0), np.array([0.52, 0.0, 0.0])), centre, depth
+    )
+    assert not corrections_agree(
+        C, sim3_matrix(1.2, turn(9.0), np.array([0.5, 0, 0])), centre, depth
+    )
+    assert not corrections_agree(
+        C, sim3_matrix(1.4, turn(5.0), np.array([0.5, 0, 0])), centre, depth
+    )
+    # the same turn and scale, the camera put 0.4 m (more than 0.3 m of depth) elsewhere
+    assert not corrections_agree(
+        C, sim3_matrix(1.2, turn(5.0), np.array([0.9, 0, 0])), centre, depth
+    )

@@ -56,6 +56,30 @@ from .sim3 import ransac_sim3_reprojection
 log = logging.getLogger(__name__)
 
 
+# A loop is confirmed by one found again within this many keyframes, whose correction turns
+# the map by at most AGREE_DEG more or less, scales it by at most AGREE_SCALE more or less and
+# puts the keyframe at most AGREE_DEPTH_SHARE of its median scene depth elsewhere.
+CONFIRM_WITHIN_KEYFRAMES = 2
+AGREE_DEG = 3.0
+AGREE_SCALE = 1.1
+AGREE_DEPTH_SHARE = 0.1
+
+
+def corrections_agree(C1: np.ndarray, C2: np.ndarray, centre: np.ndarray, depth: float) -> bool:
+    """Whether two loop corrections (similarities (4, 4) applied to the drifted map) say the
+    same: the same turn and scale within AGREE_DEG and AGREE_SCALE, and a camera at ``centre``
+    moved to places within AGREE_DEPTH_SHARE of ``depth`` (its median scene depth)."""
+    s1, R1, _ = sim3_parts(C1)
+    s2, R2, _ = sim3_parts(C2)
+    p1 = C1[:3, :3] @ centre + C1[:3, 3]
+    p2 = C2[:3, :3] @ centre + C2[:3, 3]
+    return (
+        rotation_angle_deg(R1 @ R2.T) <= AGREE_DEG
+        and abs(np.log(s1 / s2)) <= np.log(AGREE_SCALE)
+        and float(np.linalg.norm(p1 - p2)) <= AGREE_DEPTH_SHARE * depth
+    )
+
+
 @cache
 def shipped_vocabulary() -> Vocabulary:
     """The shipped vocabulary, loaded once per process (about 1.5 s)."""
@@ -123,6 +147,8 @@ class PlaceRecognizer:
         self._groups: list = []  # consistency of loop candidates over consecutive keyframes
         self._last_loop = -(10**9)  # id of the keyframe that closed the last loop
         self._joined: list[set[int]] = []  # ids of maps merged into one world
+        # a loop waiting for confirmation: (its correction, confirmations so far, keyframe id)
+        self._pending: tuple[np.ndarray, int, int] | None = None
 
     def __len__(self) -> int:
         return len(self.db)
@@ -158,12 +184,35 @@ class PlaceRecognizer:
         )
         for k in accepted:
             match = self.measure(kf, self._keyframe[k])
-            if match is not None:
-                if self._map_of[k] is the_map:
-                    self._last_loop = kf.id
-                self._groups = []
-                return match
+            if match is None:
+                continue
+            if self._map_of[k] is the_map:
+                if not self._confirmed(match, the_map):
+                    return None
+                self._last_loop = kf.id
+            self._groups, self._pending = [], None
+            return match
         return None
+
+    def _confirmed(self, match: PlaceMatch, the_map: Map) -> bool:
+        """Whether this loop's correction agrees with the ones measured at the keyframes just
+        before (``loop.confirmations`` of them); otherwise it is kept to be confirmed."""
+        need = self.config.loop.confirmations
+        if need == 0:
+            return True
+        C = match.S_world_query @ invert(match.query.T_world_cam)
+        depth = float(np.median(landmarks(the_map, match.query).p_cam[:, 2]))
+        prev = self._pending
+        agreed = 0
+        if prev is not None and match.query.id - prev[2] <= CONFIRM_WITHIN_KEYFRAMES:
+            centre = match.query.T_world_cam[:3, 3]
+            if corrections_agree(prev[0], C, centre, depth):
+                agreed = prev[1] + 1
+        self._pending = (C, agreed, match.query.id)
+        log.debug(
+            "loop %d -> %d: %d of %d confirmations", match.query.id, match.match.id, agreed, need
+        )
+        return agreed >= need
 
     def joined(self, a: Map, b: Map) -> None:
         """Maps ``a`` and ``b`` were merged: one no longer recognizes the other's places as
