@@ -34,8 +34,8 @@ from .config import resolve as resolve_config
 from .errors import DatasetError, UsageError
 from .frontend.motion import MotionModel
 from .frontend.pipeline import Corners, FrontEnd, PreparedFrame, ms_since, prepared_frames
-from .frontend.rotation import PreviousFrame, turn_near
-from .frontend.shutter import unroll
+from .frontend.rotation import PreviousFrame
+from .frontend.shutter import RollingShutter
 from .frontend.tracker import Tracker, TrackResult
 from .geometry import invert
 from .initialization import MapInitializer, NewMap, velocity_of
@@ -55,12 +55,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-# The rolling shutter's turn between two frames (``_unrolled``): at most this many keypoints of
-# the frame before, each looked for this far from where the last turn takes it (a hand-held
-# camera's turn rate changes by well under 3 degrees, 30 px, from one frame to the next)
-TURN_SAMPLE = 700
-TURN_RADIUS_PX = 30.0
 
 STAGES = ("detect", "filter", "track", "map", "ba")
 
@@ -144,10 +138,7 @@ class VisualOdometry:
         self._ref_kf: Keyframe | None = None
         # frames since the last keyframe; frames lost, and of them those tried and not posed
         self._frames_since_kf, self._lost, self._tries = 0, 0, 0
-        readout = self.config.tracking.readout_s
-        self.readout_s = camera.readout_s if readout < 0 else readout  # rolling shutter
-        # the frame before (index, uv as detected, descriptors, its turn): the turn since then
-        self._before_raw: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._shutter = RollingShutter.of(camera, self.config.tracking, seed)  # None: global
 
     def _record_detail(self, prep: PreparedFrame, is_keyframe: bool) -> KeypointDetail | None:
         if not self.record_keypoints:
@@ -172,8 +163,9 @@ class VisualOdometry:
         check_frame(plain, self.camera, self._last_time, self._finished)  # the public boundary
         prep = frame if isinstance(frame, PreparedFrame) else self.prepare(frame)
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
-        if self.readout_s > 0:
-            uv = self._unrolled(frame, kps, uv)
+        if self._shutter is not None:  # rolling: as the centre row saw them (frontend.shutter)
+            turn = self.motion.velocity if self.map is not None else None
+            uv = self._shutter.undo(frame.index, frame.timestamp, kps, uv, turn)
         self._last_time, self._last_index = frame.timestamp, frame.index
         timings = dict.fromkeys(STAGES, 0.0)
         timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
@@ -189,58 +181,10 @@ class VisualOdometry:
         else:
             out = self._track(frame, kps, uv, timings)
         self.counts[out.state.name] += 1
-        return FrameResult(
-            index=frame.index,
-            timestamp=frame.timestamp,
-            state=out.state,
-            T_world_cam=out.T_world_cam,
-            n_keypoints=prep.n_detected,
-            n_kept=len(kps),
-            n_repeated=prep.n_repeated,
-            n_matches=out.n_matches,
-            n_inliers=out.n_inliers,
-            n_map_points=self.map.n_points if self.map is not None else 0,
-            is_keyframe=out.is_keyframe,
-            timings_ms=timings,
-            filter_stats=prep.filter_stats,
-            detail=self._record_detail(prep, out.is_keyframe),
+        n_points = self.map.n_points if self.map is not None else 0
+        return _frame_result(
+            prep, out, timings, n_points, self._record_detail(prep, out.is_keyframe)
         )
-
-    def _unrolled(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> np.ndarray:
-        """The keypoints' pixels with the rolling shutter undone (:mod:`.frontend.shutter`), by
-        the camera's turn since the frame before, found from the two frames' keypoints alone
-        (:func:`~.frontend.rotation.turn_near`), else the motion model's; as detected when
-        there is neither.
-
-        The turn is not taken from the tracked poses: a pose that a wrongly unrolled frame
-        pulls off would unroll the next frame worse, and the error would grow frame by frame
-        (it did: turn rates of +-5 degrees a frame, alternating, where the camera turned 1).
-        """
-        R, before = None, self._before_raw
-        if before is not None and before[0] == frame.index - 1 and len(uv):
-            _, uv_a, desc_a, guess = before
-            take = np.linspace(0, len(uv_a) - 1, min(len(uv_a), TURN_SAMPLE)).astype(np.int64)
-            cfg = self.config.tracking
-            R, _ = turn_near(
-                uv_a[take],
-                desc_a[take],
-                uv,
-                kps.descriptors,
-                self.K,
-                guess,
-                TURN_RADIUS_PX,
-                cfg.rotation_ransac_px,
-                self.seed,
-                cfg.min_inliers,
-            )
-        self._before_raw = (frame.index, uv, kps.descriptors, np.eye(3) if R is None else R)
-        if R is None and self.map is not None and self.motion.velocity is not None:
-            R = self.motion.velocity[:3, :3]
-        if R is None or self._last_time is None:
-            return uv
-        frame_dt = (frame.timestamp - self._last_time) / max(frame.index - self._last_index, 1)
-        rows = kps.points_xy[:, 1]
-        return unroll(uv, rows, self.K, R, frame_dt, self.readout_s, self.camera.height)
 
     # ---- initialization -----------------------------------------------------------------
     def _initialize(self, frame: Frame, kps: Keypoints, uv: np.ndarray) -> _Outcome:
@@ -386,6 +330,28 @@ class VisualOdometry:
         """(N, 3) float64 every point that was never culled: those of the current map, those
         forgotten with old keyframes, and those of maps given up after a loss."""
         return self.atlas.surviving_points()
+
+
+def _frame_result(
+    prep: PreparedFrame, out: _Outcome, timings: dict, n_map_points: int, detail
+) -> FrameResult:
+    """What :meth:`VisualOdometry.process` tells of one frame."""
+    return FrameResult(
+        index=prep.frame.index,
+        timestamp=prep.frame.timestamp,
+        state=out.state,
+        T_world_cam=out.T_world_cam,
+        n_keypoints=prep.n_detected,
+        n_kept=len(prep.keypoints),
+        n_repeated=prep.n_repeated,
+        n_matches=out.n_matches,
+        n_inliers=out.n_inliers,
+        n_map_points=n_map_points,
+        is_keyframe=out.is_keyframe,
+        timings_ms=timings,
+        filter_stats=prep.filter_stats,
+        detail=detail,
+    )
 
 
 def _helper_for(config: VOConfig):

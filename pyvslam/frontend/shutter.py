@@ -23,6 +23,98 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..config import TrackingConfig
+from ..types import Keypoints
+from .rotation import turn_near
+
+# The turn between two frames: at most this many keypoints of the frame before, each looked for
+# this far from where the last turn takes it (a hand-held camera's turn rate changes by well
+# under 3 degrees, 30 px, from one frame to the next)
+TURN_SAMPLE = 700
+TURN_RADIUS_PX = 30.0
+
+
+class RollingShutter:
+    """One camera's rolling shutter, undone frame by frame.
+
+    The turn since the frame before is found from the two frames' keypoints alone
+    (:func:`~.rotation.turn_near`), not from the tracked poses: a pose that a wrongly unrolled
+    frame pulls off would unroll the next frame worse, and the error would grow frame by frame
+    (it did: turn rates of +-5 degrees a frame, alternating, where the camera turned 1).
+
+    Args:
+        K: (3, 3) intrinsics of the undistorted pixels; height: image height in pixels.
+        readout_s: seconds from the first row's exposure to the last one's.
+        ransac_px, min_inliers, seed: the turn's homography RANSAC (:func:`~.rotation.turn_near`).
+    """
+
+    def __init__(
+        self,
+        K: np.ndarray,
+        height: int,
+        readout_s: float,
+        ransac_px: float,
+        min_inliers: int,
+        seed: int,
+    ) -> None:
+        self.K, self.height, self.readout_s = K, height, readout_s
+        self.ransac_px, self.min_inliers, self.seed = ransac_px, min_inliers, seed
+        # the frame before: index, timestamp, pixels as detected, descriptors, its turn
+        self._before: tuple[int, float, np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def of(cls, camera, config: TrackingConfig, seed: int) -> RollingShutter | None:
+        """The rolling shutter of ``camera`` (its ``readout_s``, or ``config.readout_s`` when
+        that is not negative), or None for a global shutter: nothing to undo."""
+        readout = camera.readout_s if config.readout_s < 0 else config.readout_s
+        if readout <= 0:
+            return None
+        return cls(
+            camera.K, camera.height, readout, config.rotation_ransac_px, config.min_inliers, seed
+        )
+
+    def undo(
+        self,
+        index: int,
+        timestamp: float,
+        kps: Keypoints,
+        uv: np.ndarray,
+        velocity: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """A frame's keypoint pixels (N, 2) as its centre row saw them.
+
+        Args:
+            index, timestamp: the frame's; frames come in order.
+            kps: its keypoints (rows as recorded, descriptors); uv: (N, 2) their undistorted
+                pixels.
+            velocity: (4, 4) the motion model's T_cam_now_cam_prev, whose turn is used when the
+                keypoints give none; None: then the pixels stay as detected.
+        """
+        R, before = None, self._before
+        if before is not None and before[0] == index - 1 and len(uv):
+            _, _, uv_a, desc_a, guess = before
+            take = np.linspace(0, len(uv_a) - 1, min(len(uv_a), TURN_SAMPLE)).astype(np.int64)
+            R, _ = turn_near(
+                uv_a[take],
+                desc_a[take],
+                uv,
+                kps.descriptors,
+                self.K,
+                guess,
+                TURN_RADIUS_PX,
+                self.ransac_px,
+                self.seed,
+                self.min_inliers,
+            )
+        self._before = (index, timestamp, uv, kps.descriptors, np.eye(3) if R is None else R)
+        if R is None and velocity is not None:
+            R = velocity[:3, :3]
+        if R is None or before is None:
+            return uv
+        frame_dt = (timestamp - before[1]) / max(index - before[0], 1)
+        rows = kps.points_xy[:, 1]
+        return unroll(uv, rows, self.K, R, frame_dt, self.readout_s, self.height)
+
 
 def row_offsets(rows: np.ndarray, height: int, readout_s: float) -> np.ndarray:
     """(N,) seconds from the frame's timestamp (its centre row) to the exposure of each row.
