@@ -3,9 +3,9 @@
 A rolling-shutter sensor reads its rows one after the other: with a readout time ``readout_s``,
 row r (of H) is exposed ``(r / (H - 1) - 0.5) * readout_s`` seconds after the frame's timestamp
 (the centre row's time). A camera that turns at 30-50 degrees/s, as a hand-held one does, turns
-by a quarter to half a degree over a 30 ms readout: the top and the bottom of the image are seen
-from directions 4-8 px apart (at 520 px focal length), a skew that no single pose explains. Left
-in, it bends the triangulated points and the map's scale drifts.
+by 0.9-1.5 degrees over a 30 ms readout: the top and the bottom of the image are seen from
+directions 8-14 px apart (at 520 px focal length), a skew that no single pose explains. Left in,
+it bends the triangulated points and the map's scale drifts.
 
 Over the readout the camera's centre moves a few millimetres, but it turns by a measurable angle,
 so the rotation is what is undone. With the camera turning at a constant rate, a static point's
@@ -14,8 +14,8 @@ rotation vector of one frame's turn (``R_cur_prev``, which takes the previous fr
 coordinates into the current one's). A keypoint seen at row r, ``dt`` after the timestamp, is
 therefore rotated by ``exp(-phi * dt / frame_dt)`` into the ray the centre row would have seen.
 
-The turn comes from the motion model while tracking (the turn between the last two frames) and
-from the keypoints of the frame before while there is no map yet (:mod:`.rotation`).
+The turn over one frame comes from the keypoints of the frame and of the one before
+(:func:`~.rotation.turn_near`), from the motion model only when they give none.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..camera import Camera
 from ..config import TrackingConfig
 from ..types import Keypoints
 from .rotation import turn_near
@@ -63,7 +64,7 @@ class RollingShutter:
         self._before: tuple[int, float, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @classmethod
-    def of(cls, camera, config: TrackingConfig, seed: int) -> RollingShutter | None:
+    def of(cls, camera: Camera, config: TrackingConfig, seed: int) -> RollingShutter | None:
         """The rolling shutter of ``camera`` (its ``readout_s``, or ``config.readout_s`` when
         that is not negative), or None for a global shutter: nothing to undo."""
         readout = camera.readout_s if config.readout_s < 0 else config.readout_s
