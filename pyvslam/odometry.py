@@ -163,11 +163,12 @@ class VisualOdometry:
         check_frame(plain, self.camera, self._last_time, self._finished)  # the public boundary
         prep = frame if isinstance(frame, PreparedFrame) else self.prepare(frame)
         frame, kps, uv = prep.frame, prep.keypoints, prep.uv
-        if self._shutter is not None:  # rolling: as the centre row saw them (frontend.shutter)
-            turn = self.motion.velocity if self.map is not None else None
-            uv = self._shutter.undo(frame.index, frame.timestamp, kps, uv, turn)
-        self._last_time, self._last_index = frame.timestamp, frame.index
         timings = dict.fromkeys(STAGES, 0.0)
+        if self._shutter is not None:  # rolling: as the centre row saw them (frontend.shutter)
+            t0, turn = time.perf_counter(), self.motion.velocity if self.map is not None else None
+            uv = self._shutter.undo(frame.index, frame.timestamp, kps, uv, turn)
+            timings["track"] = ms_since(t0)  # finding the turn is tracking's work
+        self._last_time, self._last_index = frame.timestamp, frame.index
         timings["detect"], timings["filter"] = prep.detect_ms, prep.filter_ms
         self._last_track = None
         if len(kps) < self.config.features.min_keypoints:
@@ -216,7 +217,7 @@ class VisualOdometry:
         merge_ms = ms_since(t0) if due or moved is not None else 0.0
         t0 = time.perf_counter()
         res = self._last_track = self._track_pose(the_map, kps, uv)
-        timings["track"] = ms_since(t0)
+        timings["track"] += ms_since(t0)
         if res.T_cam_world is None:
             return self._on_lost(frame, kps, uv, res)
         found_again = self._lost > 0 or res.relocalized  # after a loss, or at an old place
