@@ -68,47 +68,17 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
+
+    def job(seed: int, loop: bool, blackout: str | None) -> tuple:
+        single = args.jobs > 1
+        return (args.sequence, args.data_root, seed, loop, blackout, args.set, single, args.config)
+
     jobs = []
     for seed in args.seeds:
         if args.blackout:
-            jobs += [
-                (
-                    args.sequence,
-                    args.data_root,
-                    seed,
-                    True,
-                    None,
-                    args.set,
-                    args.jobs > 1,
-                    args.config,
-                )
-            ]
-            jobs += [
-                (
-                    args.sequence,
-                    args.data_root,
-                    seed,
-                    True,
-                    args.blackout,
-                    args.set,
-                    args.jobs > 1,
-                    args.config,
-                )
-            ]
+            jobs += [job(seed, True, None), job(seed, True, args.blackout)]
         else:
-            for loop in (True,) if args.only_on else (True, False):
-                jobs.append(
-                    (
-                        args.sequence,
-                        args.data_root,
-                        seed,
-                        loop,
-                        None,
-                        args.set,
-                        args.jobs > 1,
-                        args.config,
-                    )
-                )
+            jobs += [job(seed, loop, None) for loop in ((True,) if args.only_on else (True, False))]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             rows = list(pool.map(one_run, jobs))

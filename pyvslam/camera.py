@@ -45,9 +45,7 @@ class Camera:
         if not np.all(np.isfinite(values)):
             raise CameraError(f"camera intrinsics must be finite numbers, got {values}")
         if self.fx <= 0 or self.fy <= 0:
-            raise CameraError(
-                f"camera focal length must be positive, got fx={self.fx} fy={self.fy}"
-            )
+            raise CameraError(f"camera focal length must be positive, got fx={self.fx} fy={self.fy}")
         if self.width <= 0 or self.height <= 0:
             raise CameraError(f"camera image size must be positive, got {self.width}x{self.height}")
         if len(self.dist) != 5:

@@ -132,9 +132,9 @@ class TrackingConfig:
     rotation_prediction: bool = False
     rotation_ransac_px: float = num(4.0, 0.0, 100.0, lo_open=True)
     # A rolling shutter undone (pyvslam.frontend.shutter): each keypoint turned back by the
-    # camera's predicted turn over its row's share of the readout. Seconds from the first row's
-    # exposure to the last one's; negative: the camera's own (Camera.readout_s, 0 for a global
-    # shutter); 0: not undone.
+    # camera's turn since the frame before over its row's share of the readout. Seconds from
+    # the first row's exposure to the last one's; negative: the camera's own (Camera.readout_s,
+    # 0 for a global shutter); 0: not undone.
     readout_s: float = num(-1.0, -1.0, 1.0)
 
 

@@ -265,7 +265,7 @@ class PlaceRecognizer:
         if tracked is None:
             return None
         S_world_query, found, query_kp, match_ids = tracked
-        scale = sim3_parts(S_world_query)[0]
+        scale, R_world_query, _ = sim3_parts(S_world_query)
         if abs(np.log(scale / est.scale)) > np.log(self.config.loop.max_scale_disagreement):
             log.debug(
                 "place %d -> %d: scales %.3g and %.3g disagree",
@@ -276,7 +276,7 @@ class PlaceRecognizer:
             )
             return None  # the two estimates of the scale: one of them is wrong
         same_map = self._map_of[query.id] is self._map_of[match.id]
-        turn = rotation_angle_deg(sim3_parts(S_world_query)[1] @ query.T_world_cam[:3, :3].T)
+        turn = rotation_angle_deg(R_world_query @ query.T_world_cam[:3, :3].T)
         if same_map and turn > cfg.max_turn_deg:
             log.debug(
                 "place %d -> %d: the loop would turn it by %.1f deg", query.id, match.id, turn
