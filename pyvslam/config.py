@@ -131,6 +131,13 @@ class TrackingConfig:
     # ``handheld`` preset turns it on; a car's frames are not related by a rotation).
     rotation_prediction: bool = False
     rotation_ransac_px: float = num(4.0, 0.0, 100.0, lo_open=True)
+    # A frame the map cannot pose, whose keypoints the frame before explains as a turn of the
+    # camera (at least bridge_min_matches homography inliers), is posed by that turn about the
+    # previous centre: the map is out of view while the camera turns, the frame matches the one
+    # before (TrackState.BRIDGED). At most bridge_frames in a row (0: never), and no keyframe
+    # is made of them; the search for the map goes on from each.
+    bridge_frames: int = num(0, 0, COUNT)
+    bridge_min_matches: int = num(100, 4, COUNT)
     # A rolling shutter undone (pyvslam.frontend.shutter): each keypoint turned back by the
     # camera's turn since the frame before over its row's share of the readout. Seconds from
     # the first row's exposure to the last one's; negative: the camera's own (Camera.readout_s,
@@ -154,6 +161,10 @@ class MappingConfig:
     # reference keyframe points count when seen this often
     keyframe_ref_min_obs: int = num(3, 1, 1000)
     min_triangulation_angle_deg: float = num(1.0, 0.0, 90.0, hi_open=True)
+    # a partner this close (its baseline over the partner's median scene depth) makes no points
+    # (ORB-SLAM's 0.01; 0: any baseline): what such a pair's 1 degree of parallax picks out is
+    # noise, the points it places too near, and the map's scale shrinks with them
+    min_baseline_depth_ratio: float = num(0.0, 0.0, 1.0)
     # their points are the local map searched in each frame
     local_keyframes: int = num(10, 1, 1000)
     # partners 1, 2, 4, 8 keyframes back make new points

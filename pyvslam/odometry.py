@@ -136,8 +136,9 @@ class VisualOdometry:
         self.motion = MotionModel()
         self._last_ids = np.zeros(0, np.int64)  # the points the last frame tracked
         self._ref_kf: Keyframe | None = None
-        # frames since the last keyframe; frames lost, and of them those tried and not posed
-        self._frames_since_kf, self._lost, self._tries = 0, 0, 0
+        # frames since the last keyframe; frames lost, and of them those tried and not posed;
+        # frames in a row posed by their turn alone (tracking.bridge_frames)
+        self._frames_since_kf, self._lost, self._tries, self._bridged = 0, 0, 0, 0
         self._shutter = RollingShutter.of(camera, self.config.tracking, seed)  # None: global
 
     def _record_detail(self, prep: PreparedFrame, is_keyframe: bool) -> KeypointDetail | None:
@@ -222,6 +223,8 @@ class VisualOdometry:
             return self._on_lost(frame, kps, uv, res)
         found_again = self._lost > 0 or res.relocalized  # after a loss, or at an old place
         state = TrackState.RELOCALIZED if found_again else TrackState.OK
+        state = TrackState.BRIDGED if res.bridged else state  # the map out of view
+        self._bridged = self._bridged + 1 if res.bridged else 0
         T_cw = res.T_cam_world
         if found_again:
             self.counts["relocalizations"] += 1
@@ -235,7 +238,9 @@ class VisualOdometry:
         t0 = time.perf_counter()
         min_obs = self.config.mapping.keyframe_ref_min_obs if len(the_map.keyframes) > 2 else 2
         n_ref = reference_tracked(the_map, self._ref_kf, min_obs)
-        is_kf = need_keyframe(res.n_inliers, n_ref, self._frames_since_kf, self.config.mapping)
+        is_kf = not res.bridged and need_keyframe(
+            res.n_inliers, n_ref, self._frames_since_kf, self.config.mapping
+        )
         T_wc = invert(T_cw)
         if is_kf:
             kf = self.mapper.insert_keyframe(
@@ -270,6 +275,9 @@ class VisualOdometry:
             the_map.count_tracking(res.visible_ids, res.found_ids)
         if res.T_cam_world is None:  # the keyframes of the whole map it looks like
             res = self.atlas.relocalize(self._tracker, the_map, kps, uv) or res
+        bridge = not self._lost and self._bridged < cfg.tracking.bridge_frames
+        if res.T_cam_world is None and bridge:  # a turn away from the map: from the frame before
+            res = self._tracker.bridge(self.motion.previous, uv, kps.descriptors) or res
         return res
 
     def finish(self) -> None:
@@ -328,8 +336,7 @@ class VisualOdometry:
         return np.zeros((0, 3)) if self.map is None else self.map.xyz[self.map.point_ids()].copy()
 
     def surviving_points(self) -> np.ndarray:
-        """(N, 3) float64 every point that was never culled: those of the current map, those
-        forgotten with old keyframes, and those of maps given up after a loss."""
+        """(N, 3) float64 every point never culled: this map's, old keyframes', lost maps'."""
         return self.atlas.surviving_points()
 
 

@@ -24,6 +24,7 @@ class TrackState(enum.IntEnum):
     RELOCALIZED = 3  # pose recovered against an earlier keyframe after a loss
     REINITIALIZED = 4  # a new map was started after a loss (a break in the trajectory)
     SKIPPED = 5  # the frame could not be read (corrupt image); counted, not fatal
+    BRIDGED = 6  # map out of view: posed by its turn from the frame before (tracking.bridge_frames)
 
     def __str__(self) -> str:  # an IntEnum prints its number; a person reads the name
         return self.name

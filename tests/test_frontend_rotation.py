@@ -61,3 +61,26 @@ def test_the_prediction_turns_the_camera_about_its_centre():
     centre = lambda T: -T[:3, :3].T @ T[:3, 3]
     np.testing.assert_allclose(centre(T_new), centre(T_cw), atol=1e-12)
     np.testing.assert_allclose(T_new[:3, :3], R @ T_cw[:3, :3], atol=1e-12)
+
+
+def test_a_frame_the_map_cannot_pose_is_bridged_by_its_turn():
+    from pyvslam.config import TrackingConfig
+    from pyvslam.frontend.tracker import Tracker
+
+    R = so3_exp(np.radians([1.0, -2.5, 0.5]))
+    uv_a, da, uv_b, db = _two_views(R, np.zeros(3), wrong=100)
+    T_cw = np.eye(4)
+    T_cw[:3, 3] = [0.2, 0.0, -0.1]
+    prev = PreviousFrame(uv_a, da, T_cw)
+    tracker = Tracker(TrackingConfig(bridge_min_matches=250), K, (640, 480), 1.2)
+    res = tracker.bridge(prev, uv_b, db)
+    assert res.bridged and res.n_inliers == 0 and (res.point_ids == -1).all()
+    assert 300 <= res.n_matches <= 310  # the 300 right matches (a wrong one may land by chance)
+    assert _angle_deg(res.T_cam_world[:3, :3].T @ R @ T_cw[:3, :3]) < 0.01
+    np.testing.assert_allclose(res.T_cam_world[:3, 3], R @ T_cw[:3, 3], atol=1e-3)
+    # fewer homography inliers than bridge_min_matches, or no frame before: no pose
+    assert (
+        Tracker(TrackingConfig(bridge_min_matches=350), K, (640, 480), 1.2).bridge(prev, uv_b, db)
+        is None
+    )
+    assert tracker.bridge(None, uv_b, db) is None

@@ -63,7 +63,9 @@ def test_every_write_but_the_counters_advances_the_generation():
     kf = _keyframe(m, 0, np.eye(4), np.zeros((2, 2)), desc, ids.copy())
     g = m.generation
     m.count_tracking(ids, ids[:1])
-    assert m.generation == g and m.visible[ids].tolist() == [2, 2] and m.found[ids].tolist() == [2, 1]
+    assert (
+        m.generation == g and m.visible[ids].tolist() == [2, 2] and m.found[ids].tolist() == [2, 1]
+    )
     m.set_keyframe_pose(kf, np.eye(4))
     assert m.generation > g
 
@@ -101,6 +103,35 @@ def test_triangulation_recovers_points_seen_by_two_keyframes():
     truth = X[order][kf_a.point_ids >= 0]
     assert np.abs(m.xyz[ids] - truth).max() < 1e-6
     assert np.array_equal(np.sort(kf_b.point_ids[kf_b.point_ids >= 0]), np.sort(ids))
+
+
+def _pair_seeing_half_its_points(baseline: float):
+    """Keyframe b sees 100 mapped points at 4-10 m (median depth 7 m) and 100 free keypoints;
+    keyframe a, ``baseline`` metres to its right, sees all 200 free."""
+    rng = np.random.default_rng(1)
+    X = np.c_[rng.uniform(-3, 3, 200), rng.uniform(-2, 2, 200), rng.uniform(4, 10, 200)]
+    desc = rng.integers(0, 256, (200, 32), dtype=np.uint8)
+    T_a = np.eye(4)
+    T_a[0, 3] = baseline
+    m = Map()
+    ids = m.add_points(X[:100], desc[:100], 0, n_obs=1)
+    uv_b, _ = project_world(np.eye(4), X, K)
+    uv_a, _ = project_world(invert(T_a), X, K)
+    kf_b = _keyframe(m, 0, np.eye(4), uv_b, desc, np.r_[ids, np.full(100, -1)])
+    kf_a = _keyframe(m, 1, T_a, uv_a, desc)
+    return m, kf_a, kf_b
+
+
+def test_a_partner_too_near_for_its_scene_depth_makes_no_points():
+    cfg = MappingConfig(min_triangulation_angle_deg=0.0, min_baseline_depth_ratio=0.01)
+    # 5 cm against a median depth of about 7 m: 0.007 of it
+    m, kf_a, kf_b = _pair_seeing_half_its_points(0.05)
+    assert triangulate_pair(m, kf_a, kf_b, K, cfg, scale_factor=1.2) == 0
+    m, kf_a, kf_b = _pair_seeing_half_its_points(0.05)  # the same pair, any baseline allowed
+    no_ratio = MappingConfig(min_triangulation_angle_deg=0.0)
+    assert triangulate_pair(m, kf_a, kf_b, K, no_ratio, scale_factor=1.2) == 100
+    m, kf_a, kf_b = _pair_seeing_half_its_points(0.1)  # 0.014 of it
+    assert triangulate_pair(m, kf_a, kf_b, K, cfg, scale_factor=1.2) == 100
 
 
 def test_keyframe_rules():

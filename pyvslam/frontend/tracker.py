@@ -57,6 +57,7 @@ class TrackResult:
         outlier_idx: (K,) int64 keypoints matched to a map point but rejected by the refinement.
         relocalized: posed from scratch against keyframes the frame resembles, not against
             the local map (set by the odometry's relocalization).
+        bridged: posed by its turn from the frame before alone (:meth:`Tracker.bridge`).
     """
 
     T_cam_world: np.ndarray | None
@@ -68,6 +69,7 @@ class TrackResult:
     found_ids: np.ndarray = field(default_factory=_no_ids)
     outlier_idx: np.ndarray = field(default_factory=_no_ids)
     relocalized: bool = False
+    bridged: bool = False
 
 
 class Tracker:
@@ -218,6 +220,25 @@ class Tracker:
         if T is None or inl.sum() < self.config.min_inliers:
             return None, pairs
         return T, pairs[inl]
+
+    def bridge(
+        self, previous: PreviousFrame | None, uv: np.ndarray, desc: np.ndarray
+    ) -> TrackResult | None:
+        """The frame turned about the previous frame's centre by the rotation its keypoints
+        show (``bridge_min_matches`` homography inliers at least), or None. No map point is
+        matched: a pose for the frames the map cannot explain while a hand-held camera turns
+        away from it and back."""
+        cfg = self.config
+        if previous is None:
+            return None
+        R, n = rotation_between(
+            previous.uv, previous.descriptors, uv, desc, self.K,
+            cfg.rotation_ransac_px, self.seed, cfg.bridge_min_matches,
+        )  # fmt: skip
+        if R is None:
+            return None
+        point_ids = np.full(len(uv), -1, np.int64)
+        return TrackResult(rotated_prediction(previous, R), point_ids, n, 0, bridged=True)
 
     def relocalize(
         self, points: MapPoints, uv: np.ndarray, desc: np.ndarray, octaves: np.ndarray

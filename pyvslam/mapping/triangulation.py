@@ -3,7 +3,9 @@
 Only keypoints that observe no point yet are candidates. A pair may match only if the keypoint
 in the new keyframe lies near the epipolar line of its partner (the mask handed to OpenCV's
 brute-force matcher), and a triangulated point is kept only if it is in front of both cameras,
-has enough parallax, and reprojects within the chi-square bound in both views.
+has enough parallax, and reprojects within the chi-square bound in both views. A partner whose
+baseline is a small share of its scene depth (``min_baseline_depth_ratio``) makes no points:
+at such a baseline the parallax a point shows is mostly noise.
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ def triangulate_pair(
     baseline = np.linalg.norm(kf_a.T_world_cam[:3, 3] - kf_b.T_world_cam[:3, 3])
     if baseline < 1e-9:
         return 0
+    ratio = config.min_baseline_depth_ratio
+    if ratio > 0 and baseline < ratio * median_depth(the_map, kf_b):
+        return 0
     uv_a, uv_b = kf_a.uv[free_a], kf_b.uv[free_b]
     oct_a, oct_b = kf_a.keypoints.octaves[free_a], kf_b.keypoints.octaves[free_b]
     pairs = _epipolar_pairs(kf_a, kf_b, free_a, free_b, K, config, scale_factor)
@@ -60,6 +65,15 @@ def triangulate_pair(
     ka, kb = free_a[ia[good]], free_b[ib[good]]
     the_map.add_triangulated(kf_a, ka, kf_b, kb, X[good])
     return int(good.sum())
+
+
+def median_depth(the_map: Map, kf: Keyframe) -> float:
+    """The median depth of the living points ``kf`` observes, in its camera (0 if none)."""
+    ids = kf.point_ids[kf.point_ids >= 0]
+    ids = ids[the_map.alive[ids]]
+    if len(ids) == 0:
+        return 0.0
+    return float(np.median(transform(kf.T_cam_world, the_map.xyz[ids])[:, 2]))
 
 
 def _epipolar_pairs(kf_a, kf_b, free_a, free_b, K, config: MappingConfig, scale_factor: float):
