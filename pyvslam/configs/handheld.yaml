@@ -9,3 +9,6 @@ init:
   max_frames_apart: 30                 # default 15: the first view is kept while it matches
 tracking:
   rotation_prediction: true            # default false: search again from the frame-to-frame rotation
+mapping:
+  min_baseline_depth_ratio: 0.01       # default 0: ORB-SLAM's check; without it the map shrinks
+  min_triangulation_angle_deg: 0.5     # default 1.0: a turning camera's partners are near
