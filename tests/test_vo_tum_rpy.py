@@ -12,6 +12,7 @@ import pytest
 
 import pyvslam
 from pyvslam.api import resolve_config
+from pyvslam.config import override
 from pyvslam.odometry import VisualOdometry
 
 pytestmark = pytest.mark.slow
@@ -74,10 +75,26 @@ def full_run(shared_data):
 
 def test_whole_clip_posed_and_each_segment_accurate(full_run):
     res = full_run
-    assert res.n_posed >= 230  # measured 275 of 300 (seed 0)
-    assert len(res.breaks) <= 2  # measured 1 new map (3 relocalizations kept the others)
+    assert res.n_posed >= 270  # measured 285 of 300 (seed 0)
+    assert len(res.breaks) <= 1  # measured 1 new map
     assert len(res.ate.segments) == len(res.breaks) + 1
     evaluated = [s for s in res.ate.segments if s.rmse is not None]
     assert sum(s.n_matched for s in evaluated) == res.ate.n_matched
-    assert max(s.rmse for s in evaluated) < 0.07  # measured 3.4 and 4.9 cm per segment
-    assert res.ate.rmse < 0.065  # measured 4.5 cm, pooled over the segments
+    assert max(s.rmse for s in evaluated) < 0.048  # measured 3.2 and 2.1 cm per segment
+    assert res.ate.rmse < 0.041  # measured 2.7 cm, pooled over the segments
+
+
+@pytest.fixture(scope="module")
+def bridged_run(shared_data):
+    config = override(resolve_config("handheld"), {"tracking.bridge_frames": 15})
+    return pyvslam.run(str(shared_data / RPY), config=config, seed=0, write=False)
+
+
+def test_frames_turned_away_from_the_map_are_bridged_and_the_map_kept(bridged_run):
+    res = bridged_run
+    assert res.breaks == []  # measured: one map over the whole clip
+    assert res.n_posed >= 290  # measured 294 of 300 (seed 0)
+    assert 9 <= res.counts["BRIDGED"] <= 21  # measured 14 (frames 157-170)
+    assert res.counts["LOST"] == 0
+    # one map's scale drifts over the 10 s: the price of keeping it (measured 4.8 cm)
+    assert res.ate.rmse < 0.072
