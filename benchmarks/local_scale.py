@@ -1,8 +1,9 @@
 """How a monocular map's scale changes along a run: a Sim(3) fitted to each window of poses.
 
-Usage: python benchmarks/local_scale.py RUN_DIR GROUND_TRUTH [--window 30]
+Usage: python benchmarks/local_scale.py RUN_DIR GROUND_TRUTH [--times TIMES] [--window 30]
 
-RUN_DIR is a ``pyvslam run`` results folder (its ``trajectory.tum``), GROUND_TRUTH a TUM file.
+RUN_DIR is a ``pyvslam run`` results folder (its ``trajectory.tum``), GROUND_TRUTH a TUM file,
+or a KITTI poses file with ``--times`` its sequence's ``times.txt``.
 Each window of ``--window`` consecutive posed frames is aligned to the ground truth on its own
 (Umeyama with scale, as ``evaluate`` aligns a whole run), and its scale is printed: the ground
 truth's metres per unit of the map. A map that keeps its scale gives about the same figure in
@@ -24,11 +25,12 @@ from pyvslam.evaluation import evaluate
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a pyvslam run folder (its trajectory.tum)")
-    parser.add_argument("ground_truth", type=Path, help="ground truth in TUM format")
+    parser.add_argument("ground_truth", type=Path, help="ground truth, TUM or KITTI format")
+    parser.add_argument("--times", type=Path, help="a KITTI ground truth's times.txt")
     parser.add_argument("--window", type=int, default=30, help="posed frames per window")
     args = parser.parse_args(argv)
     est = pio.read_tum(args.run / "trajectory.tum")
-    gt = pio.read_tum(args.ground_truth)
+    gt = pio.read_trajectory(args.ground_truth, args.times)
     t0 = est.timestamps[0]
     print("first pose  time (s)  scale      rmse in the window (m)  map units moved")
     for i in range(0, len(est) - args.window + 1, args.window):
