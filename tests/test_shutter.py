@@ -164,8 +164,8 @@ def rolling_turn(tmp_path_factory):
 
 @pytest.mark.slow
 def test_undoing_the_rolling_shutter_more_than_halves_the_error_of_a_turning_camera(rolling_turn):
-    """Measured (seed 0): 86/90 posed either way, ATE 6.9 mm undone against 17.3 mm not."""
+    """Measured (seed 0): 86/90 posed either way, ATE 6.7 mm undone against 24.2 mm not."""
     (posed_on, ate_on), (posed_off, ate_off) = rolling_turn[-1.0], rolling_turn[0.0]
     assert posed_on >= 85 and posed_off >= 85
-    assert ate_on < 0.0105
+    assert ate_on < 0.010
     assert ate_on < 0.5 * ate_off
