@@ -162,8 +162,8 @@ class MappingConfig:
     keyframe_ref_min_obs: int = num(3, 1, 1000)
     min_triangulation_angle_deg: float = num(1.0, 0.0, 90.0, hi_open=True)
     # a partner this close (its baseline over the partner's median scene depth) makes no points
-    # (ORB-SLAM's 0.01; 0: any baseline): what such a pair's 1 degree of parallax picks out is
-    # noise, the points it places too near, and the map's scale shrinks with them
+    # (ORB-SLAM's 0.01; 0: any baseline): what the parallax threshold picks out of such a pair
+    # is noise, points placed too near, and a turning camera's map shrinks with them
     min_baseline_depth_ratio: float = num(0.0, 0.0, 1.0)
     # their points are the local map searched in each frame
     local_keyframes: int = num(10, 1, 1000)

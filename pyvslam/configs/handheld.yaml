@@ -1,5 +1,7 @@
 # Hand-held preset: `--config handheld`. A 30 Hz hand-held camera that mostly turns (TUM fr1_rpy)
-# starts its map within a fraction of a second with ORB-SLAM's initialization rules.
+# starts its map within a fraction of a second with ORB-SLAM's initialization rules, and makes
+# new points only from keyframes far enough apart for their scene depth (ORB-SLAM's check),
+# without which a turning camera's map shrinks.
 # Measured: benchmarks/RESULTS.md, "TUM fr1_rpy (real hand-held)".
 init:
   min_rotation_free_parallax_deg: 0.0  # default 1.0: a turning camera never shows a degree of it
