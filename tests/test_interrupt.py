@@ -88,6 +88,7 @@ def test_sigint_leaves_a_valid_partial_run(tmp_path):
     wait_for(lambda: frames_shown(log) >= 2, proc, "two frames were processed")
     helpers = _helper_children(proc.pid)
     if helpers:  # a terminal's Ctrl-C reaches the bundle-adjustment helper too: it ignores it
+        time.sleep(0.1)  # past the interpreter's start: the helper's first line ignores it
         os.kill(helpers[0], signal.SIGINT)
         time.sleep(0.2)
         assert Path(f"/proc/{helpers[0]}").exists()

@@ -250,7 +250,10 @@ class BundleAdjustHelper:
 MAX_RESTARTS = 3  # fresh helpers after one died, per process
 
 # The child's first line: this package's folder on its own sys.path, then the serving loop.
+# Ctrl-C is ignored first of all: a terminal's reaches the helper too, and one arriving while
+# it imports numpy and gtsam (most of a second) would otherwise end it there.
 _BOOT = (
+    "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
     "import sys; sys.path.insert(0, sys.argv[1]); "
     "from pyvslam.backend.helper import _serve; _serve(int(sys.argv[2]))"
 )
