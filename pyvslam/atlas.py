@@ -271,8 +271,8 @@ class Atlas:
         record = _record(match, frame_index, scales[match.query.id])
         record.update(shift=round(shift, 6), global_ba={})
         loop = self.config.loop
-        if loop.global_ba_iterations > 0:  # the recognized keyframe and the next fixed
-            fixed = {match.match.id, kfs[min(m + 1, len(kfs) - 1)].id}
+        if loop.global_ba_iterations > 0:  # the recognized keyframe fixed, the scale free
+            fixed = {match.match.id}
             due = frame_index + loop.global_ba_delay_frames
             helper = self._helper if loop.global_ba_delay_frames > 0 else None
             self.pending = start_global_adjustment(
