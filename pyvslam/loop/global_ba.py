@@ -5,11 +5,10 @@ similarities alone; the global bundle adjustment then refines all of them, and t
 against the pixels, as ORB-SLAM does after a loop. Keyframes that still hold observations give
 them; keyframes released from the local map give their landmarks (the pixels at which they saw
 their points, :class:`~pyvslam.mapping.map.Landmarks`). One keyframe is held fixed, the
-recognized one, as ORB-SLAM holds its first: the monocular scale is left free (a direction
+recognized one (ORB-SLAM holds one too, its first): the monocular scale is left free (a direction
 along which the error does not change, which the Levenberg-Marquardt damping holds still). A
 second fixed keyframe would impose its baseline to the first on the whole map, and the next
-keyframe may be a frame away: on the sweep preset that made the loop cost 2 mm (0.0039 m
-against 0.0019 without loops; 0.0018 m with one fixed; benchmarks/RESULTS.md).
+keyframe may be a frame away (measured on the loop and sweep presets: benchmarks/RESULTS.md).
 
 It takes seconds, so it does not stop the tracking (ORB-SLAM runs it in its own thread): the
 problem is built at the loop (:func:`start_global_adjustment`), optimized in a helper process
