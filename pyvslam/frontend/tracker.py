@@ -95,6 +95,9 @@ class Tracker:
         self.size = size
         self.scale_factor = scale_factor
         self.seed = seed
+        # the turn from the frame before found in the last track() (previous, uv, R, n), for
+        # bridge() on the same frame: the same matches and RANSAC, not made twice
+        self._turn: tuple | None = None
 
     def track(
         self,
@@ -159,7 +162,7 @@ class Tracker:
                 if len(pairs) >= ENOUGH_MATCHES * cfg.min_inliers:
                     break
         if len(pairs) < 2 * cfg.min_inliers and previous is not None and cfg.rotation_prediction:
-            R, _ = rotation_between(
+            R, n = rotation_between(
                 previous.uv,
                 previous.descriptors,
                 uv,
@@ -169,6 +172,7 @@ class Tracker:
                 self.seed,
                 cfg.min_inliers,
             )
+            self._turn = (previous, uv, R, n)
             if R is not None:
                 T_rot = rotated_prediction(previous, R)
                 found = self._search(T_rot, xyz, pdesc, uv, desc, tree, cfg.search_radius_px)
@@ -231,11 +235,18 @@ class Tracker:
         cfg = self.config
         if previous is None:
             return None
-        R, n = rotation_between(
-            previous.uv, previous.descriptors, uv, desc, self.K,
-            cfg.rotation_ransac_px, self.seed, cfg.bridge_min_matches,
-        )  # fmt: skip
-        if R is None:
+        # the turn track() found for this frame holds (min_inliers only gated it) unless that
+        # gate refused one this would take
+        turn = self._turn
+        same = turn is not None and turn[0] is previous and turn[1] is uv
+        if same and (turn[2] is not None or cfg.bridge_min_matches >= cfg.min_inliers):
+            R, n = turn[2], turn[3]
+        else:
+            R, n = rotation_between(
+                previous.uv, previous.descriptors, uv, desc, self.K,
+                cfg.rotation_ransac_px, self.seed, cfg.bridge_min_matches,
+            )  # fmt: skip
+        if R is None or n < cfg.bridge_min_matches:
             return None
         point_ids = np.full(len(uv), -1, np.int64)
         return TrackResult(rotated_prediction(previous, R), point_ids, n, 0, bridged=True)
