@@ -120,6 +120,9 @@ class TrackingConfig:
     refine_rounds: int = num(4, 1, 100)
     # Gauss-Newton steps per round (most converge in 3-5)
     refine_iterations: int = num(10, 1, 1000)
+    # after frames without a pose: the tight search and refinement again from each refined
+    # pose while that finds more inliers, this many times at most (0: once, as for any frame)
+    after_loss_passes: int = num(3, 0, 100)
     # frames tried and not posed before a new map is started (a frame too dark or blank to
     # give keypoints is no try: a blackout does not use them up)
     lost_frames_before_reinit: int = num(5, 0, COUNT)

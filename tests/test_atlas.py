@@ -160,9 +160,14 @@ def test_a_late_global_adjustment_moves_what_was_made_meanwhile_with_its_parent(
         point_ids=ids[2],
         obs_kf=np.full(n, 2),
         obs_kp=np.arange(n),
-        problem=SimpleNamespace(fixed=np.array([True, False, False]), obs_point=np.arange(n)),
+        problem=SimpleNamespace(
+            fixed=np.array([True, False, False]),
+            obs_point=np.arange(n),
+            T_world_cam=np.stack([kf.T_world_cam for kf in in_window]),
+        ),
     )
-    G1, G2 = _pose(1.5), _pose(2.0, 10.0)  # what the optimization made of keyframes 1 and 2
+    # what the optimization made of keyframes 1 and 2 (turned, at their distances from 0)
+    G1, G2 = _pose(1.0, -4.0), _pose(2.0, 10.0)
     P = m.xyz[ids[2]] + 0.25
     res = SimpleNamespace(
         T_world_cam=np.stack([in_window[0].T_world_cam, G1, G2]),
@@ -195,3 +200,44 @@ def test_a_late_global_adjustment_moves_what_was_made_meanwhile_with_its_parent(
     np.testing.assert_allclose(m.xyz[ids[1]], transform(G1_move, xyz0[ids[1]]), atol=1e-12)
     np.testing.assert_allclose(m.xyz[new_point], transform(moved, xyz0[None, new_point])[0])
     assert stats["keyframes"] == 3 and stats["points"] == n
+
+
+def test_a_global_adjustment_that_scaled_the_map_is_written_at_the_scale_before():
+    from types import SimpleNamespace
+
+    from pyvslam.loop.global_ba import PendingAdjustment, finish_global_adjustment
+
+    m, ids = _map_with_points()
+    n = ids.shape[1]
+    in_window = list(m.keyframes)  # keyframe 0 (at the origin) held, 1-3 optimized
+    fixed = np.array([True, False, False, False])
+    window = SimpleNamespace(
+        keyframes=in_window,
+        point_ids=ids[3],
+        obs_kf=np.full(n, 3),
+        obs_kp=np.arange(n),
+        problem=SimpleNamespace(
+            fixed=fixed,
+            obs_point=np.arange(n),
+            T_world_cam=np.stack([kf.T_world_cam for kf in in_window]),
+        ),
+    )
+    before = [kf.T_world_cam.copy() for kf in in_window]
+    xyz3 = m.xyz[ids[3]].copy()
+    # the same shape 2.2 times as large about the held keyframe's centre: the same error
+    grown = np.stack(before)
+    grown[1:, :3, 3] *= 2.2
+    res = SimpleNamespace(
+        T_world_cam=grown,
+        points_xyz=2.2 * xyz3,
+        point_valid=np.ones(n, bool),
+        obs_outlier=np.zeros(n, bool),
+        initial_error=2.0,
+        final_error=2.0,
+    )
+    _, moves = finish_global_adjustment(PendingAdjustment(m, window, 0, _Answered(res), 3, {}))
+
+    for kf, T in zip(m.keyframes, before, strict=True):
+        np.testing.assert_allclose(kf.T_world_cam, T, atol=1e-12)
+        np.testing.assert_allclose(moves[kf.id], np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(m.xyz[ids[3]], xyz3, atol=1e-12)

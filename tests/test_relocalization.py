@@ -28,6 +28,31 @@ def test_the_demo_clip_is_found_again_after_five_black_frames():
     assert not res.loops and not res.merges  # a drive forward: no place seen twice
 
 
+def test_a_second_of_black_frames_on_the_sweep_is_searched_again_until_nothing_more_is_found(
+    tmp_path_factory,
+):
+    from pyvslam.datasets.synth import render
+
+    folder = render(tmp_path_factory.mktemp("sweep") / "sweep", preset="sweep", frames=240, seed=0)
+    runs = {
+        passes: pyvslam.run(
+            folder,
+            blackout="150-179",
+            write=False,
+            config={"loop.enabled": False, "tracking.after_loss_passes": passes},
+        )
+        for passes in (3, 0)
+    }
+    for res in runs.values():
+        assert res.losses == [{"frame": 150, "frames": 30, "ended": "relocalized", "at": 180}]
+        assert not res.breaks
+    # one search from the prediction carried through the blackout settles beside the pose
+    assert runs[0].frames[180]["inliers"] < 300  # measured 251
+    assert runs[3].frames[180]["inliers"] > 700  # measured 754
+    assert runs[3].ate.rmse < 0.0040  # measured 2.66 mm (2.10 mm uninterrupted)
+    assert runs[0].ate.rmse > 2.0 * runs[3].ate.rmse  # measured 6.63 mm
+
+
 @pytest.mark.parametrize("relocalization", [True, False])
 def test_a_camera_carried_back_is_posed_where_it_was(relocalization):
     seq = open_sequence("demo")

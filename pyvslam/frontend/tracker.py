@@ -141,6 +141,10 @@ class Tracker:
             return TrackResult(None, none.point_ids, n_matches, len(pairs), used_pnp)
         T, inl = self._refine(T, xyz[pairs[:, 0]], uv[pairs[:, 1]], sigma[pairs[:, 1]])
         n_inl = int(inl.sum())
+        if after_loss:
+            T, pairs, inl, n_inl = self._search_again(
+                T, pairs, inl, xyz, pdesc, uv, desc, tree, sigma
+            )
         _, in_view = self._in_view(T, xyz)
         seen = (local_ids[in_view], local_ids[pairs[inl, 0]])
         if n_inl < cfg.min_inliers:
@@ -185,6 +189,26 @@ class Tracker:
             return T_pred, pairs, False
         T, pairs = self._pnp(xyz, pdesc, uv, desc)
         return T, pairs, True
+
+    def _search_again(self, T, pairs, inl, xyz, pdesc, uv, desc, tree, sigma):
+        """(T, pairs, inl, n_inl): the tight search and refinement again from the pose just
+        refined, while that finds more inliers (``after_loss_passes`` times at most).
+
+        After frames without a pose the prediction was carried blind, and the first refinement
+        can settle a few pixels from the pose, where the tight search then finds enough of the
+        same points to confirm it; each pass from a better pose finds points the one before
+        missed (ORB-SLAM's relocalization, too, searches again once or twice after its PnP).
+        """
+        n_inl = int(inl.sum())
+        for _ in range(self.config.after_loss_passes):
+            more = self._search(T, xyz, pdesc, uv, desc, tree, self.config.refine_radius_px)
+            if len(more) <= n_inl:
+                break
+            T_more, inl_more = self._refine(T, xyz[more[:, 0]], uv[more[:, 1]], sigma[more[:, 1]])
+            if int(inl_more.sum()) <= n_inl:
+                break
+            T, pairs, inl, n_inl = T_more, more, inl_more, int(inl_more.sum())
+        return T, pairs, inl, n_inl
 
     def _refine(self, T, X, uv, sigma) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config

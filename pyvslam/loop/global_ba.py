@@ -124,8 +124,9 @@ def finish_global_adjustment(
     ids = [view.id for view in window.keyframes]
     by_id = {kf.id: kf for kf in the_map.keyframes}
     before = {k: kf.T_world_cam.copy() for k, kf in by_id.items()}
+    T_opt, xyz_opt = _held_scale(window, res.T_world_cam, res.points_xyz)
     after = {
-        k: orthonormalize(res.T_world_cam[i])
+        k: orthonormalize(T_opt[i])
         for i, k in enumerate(ids)
         if k in by_id and not window.problem.fixed[i]
     }
@@ -151,7 +152,7 @@ def finish_global_adjustment(
         the_map.generation,
         archived,
         window.point_ids[valid],
-        res.points_xyz[valid],
+        xyz_opt[valid],
         outliers,
     )
     stats = {
@@ -163,3 +164,32 @@ def finish_global_adjustment(
     }
     log.debug("global BA: %s", stats)
     return stats, {k: after[k] @ invert(before[k]) for k in before}
+
+
+def _held_scale(
+    window: Window, T_world_cam: np.ndarray, points_xyz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The optimized keyframes and points at the map's scale before the adjustment.
+
+    With one keyframe held the error does not change when everything is scaled about that
+    keyframe's centre, and the optimization does drift along that direction (it scaled the
+    sweep preset's map by 2.2 after a blackout). The frames tracked from a keyframe, the motion
+    model and the points made while the adjustment ran are all at the scale before, so the
+    result is scaled back: by the least-squares ratio of the keyframes' distances from the
+    held one, after to before. With more keyframes held the scale is held already.
+    """
+    fixed = np.flatnonzero(window.problem.fixed)
+    if len(fixed) != 1:
+        return T_world_cam, points_xyz
+    centre = T_world_cam[fixed[0], :3, 3]
+    was = window.problem.T_world_cam[:, :3, 3] - centre
+    now = T_world_cam[:, :3, 3] - centre
+    norm = float((was * was).sum())
+    if not norm > 0:
+        return T_world_cam, points_xyz
+    s = float((now * was).sum()) / norm
+    if not s > 0:
+        return T_world_cam, points_xyz
+    T = T_world_cam.copy()
+    T[:, :3, 3] = centre + now / s
+    return T, centre + (points_xyz - centre) / s
