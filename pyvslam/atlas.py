@@ -174,7 +174,12 @@ class Atlas:
         flush()
         t0 = time.perf_counter()
         stats, moves = finish_global_adjustment(pending, self.config.backend.helper_timeout_s)
-        pending.record["global_ba"] = {**stats, "ms": round((time.perf_counter() - t0) * 1e3, 1)}
+        # the optimization left the monocular scale free and may have moved it: what was
+        # tracked from the map's keyframes scales with them
+        scale = stats.pop("scale")
+        self.poses.rescale(dict.fromkeys((kf.id for kf in pending.the_map.keyframes), scale))
+        ms = round((time.perf_counter() - t0) * 1e3, 1)
+        pending.record["global_ba"] = {**stats, "scale": round(scale, 6), "ms": ms}
         return moves.get(ref.id, np.eye(4)) if ref is not None else np.eye(4)
 
     def close(self) -> None:

@@ -202,42 +202,51 @@ def test_a_late_global_adjustment_moves_what_was_made_meanwhile_with_its_parent(
     assert stats["keyframes"] == 3 and stats["points"] == n
 
 
-def test_a_global_adjustment_that_scaled_the_map_is_written_at_the_scale_before():
+def test_the_frames_of_a_map_a_global_adjustment_scaled_scale_with_it():
     from types import SimpleNamespace
 
-    from pyvslam.loop.global_ba import PendingAdjustment, finish_global_adjustment
+    from pyvslam.atlas import Atlas
+    from pyvslam.config import VOConfig
+    from pyvslam.loop.global_ba import PendingAdjustment
 
     m, ids = _map_with_points()
     n = ids.shape[1]
     in_window = list(m.keyframes)  # keyframe 0 (at the origin) held, 1-3 optimized
-    fixed = np.array([True, False, False, False])
     window = SimpleNamespace(
         keyframes=in_window,
         point_ids=ids[3],
         obs_kf=np.full(n, 3),
         obs_kp=np.arange(n),
         problem=SimpleNamespace(
-            fixed=fixed,
+            fixed=np.array([True, False, False, False]),
             obs_point=np.arange(n),
             T_world_cam=np.stack([kf.T_world_cam for kf in in_window]),
         ),
     )
-    before = [kf.T_world_cam.copy() for kf in in_window]
-    xyz3 = m.xyz[ids[3]].copy()
     # the same shape 2.2 times as large about the held keyframe's centre: the same error
-    grown = np.stack(before)
+    grown = np.stack([kf.T_world_cam for kf in in_window])
     grown[1:, :3, 3] *= 2.2
     res = SimpleNamespace(
         T_world_cam=grown,
-        points_xyz=2.2 * xyz3,
+        points_xyz=2.2 * m.xyz[ids[3]],
         point_valid=np.ones(n, bool),
         obs_outlier=np.zeros(n, bool),
         initial_error=2.0,
         final_error=2.0,
     )
-    _, moves = finish_global_adjustment(PendingAdjustment(m, window, 0, _Answered(res), 3, {}))
+    atlas = Atlas(np.eye(3), VOConfig(), (640, 480))
+    for kf in m.keyframes:
+        atlas.poses.add_keyframe(kf)
+    atlas.poses.add_frame(2.5, m.keyframes[2], _pose(2.5))  # half a metre past keyframe 2
+    record: dict = {}
+    atlas.pending = PendingAdjustment(m, window, 0, _Answered(res), 3, record)
+    assert atlas.land(2, lambda: None) is None  # not due yet
+    np.testing.assert_array_equal(atlas.land(3, lambda: None), np.eye(4))
 
-    for kf, T in zip(m.keyframes, before, strict=True):
-        np.testing.assert_allclose(kf.T_world_cam, T, atol=1e-12)
-        np.testing.assert_allclose(moves[kf.id], np.eye(4), atol=1e-12)
-    np.testing.assert_allclose(m.xyz[ids[3]], xyz3, atol=1e-12)
+    assert record["global_ba"]["scale"] == pytest.approx(2.2, abs=1e-12)
+    for kf, T in zip(m.keyframes, grown, strict=True):
+        np.testing.assert_allclose(kf.T_world_cam, T, atol=1e-12)  # written as optimized
+    traj = atlas.poses.trajectory()
+    t, poses = traj.timestamps, traj.T_world_cam
+    frame = poses[list(t).index(2.5)]
+    np.testing.assert_allclose(frame[:3, 3], [2.2 * 2.5, 0, 0], atol=1e-12)  # 1.1 m past it

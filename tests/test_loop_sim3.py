@@ -122,3 +122,42 @@ def test_reprojection_ransac_finds_the_scale_between_two_maps():
     expected = T2[:3, :3]  # camera 2 to camera 1 (= world of keyframe 1)
     assert _angle_deg(est.R, expected) < 1e-6
     assert np.array_equal(est.inliers, ~bad)  # each outlier moved ~1 m: off by > 3 px
+
+
+def _one_draw_at_a_time(p1, p2, threshold, iterations=300, probability=0.99, seed=0):
+    """The RANSAC of ransac_sim3_3d written as a loop over single draws (the reference)."""
+    from pyvslam.loop.sim3 import _iterations_needed
+
+    n = len(p1)
+    rng = np.random.default_rng(seed)
+    best, best_count, needed, drawn = None, -1, iterations, 0
+    while drawn < min(iterations, needed):
+        drawn += 1
+        pick = rng.choice(n, 3, replace=False)
+        try:
+            s, R, t = sim3_from_points(p2[pick], p1[pick])
+        except PyVslamError:
+            continue
+        mask = np.linalg.norm(p1 - (s * p2 @ R.T + t), axis=1) < threshold
+        if mask.sum() > best_count:
+            best, best_count = mask, int(mask.sum())
+            needed = _iterations_needed(best_count / n, probability, iterations)
+    return best, drawn
+
+
+@pytest.mark.parametrize("outliers", [0.2, 0.6, 0.85])
+def test_the_batched_ransac_draws_and_picks_as_one_draw_at_a_time(outliers):
+    rng = np.random.default_rng(11)
+    p1, p2 = _pair(200, seed=12)
+    p1 = p1 + rng.normal(scale=0.01, size=p1.shape)
+    wrong = rng.random(200) < outliers
+    p1[wrong] = rng.normal(size=(wrong.sum(), 3)) * 3.0
+    p2[:4] = p2[0]  # some samples are degenerate
+    best, drawn = _one_draw_at_a_time(p1, p2, 0.05, seed=3)
+    est = ransac_sim3_3d(p1, p2, threshold=0.05, seed=3, min_inliers=3)
+    assert est.iterations == drawn
+    s, R, t = sim3_from_points(p2[best], p1[best])  # the refit of the same best hypothesis
+    refit = np.linalg.norm(p1 - (s * p2 @ R.T + t), axis=1) < 0.05
+    expected = refit if refit.sum() >= best.sum() else best
+    assert np.array_equal(est.inliers, expected)
+    assert est.scale == s and np.array_equal(est.R, R) and np.array_equal(est.t, t)

@@ -5,8 +5,11 @@ similarities alone; the global bundle adjustment then refines all of them, and t
 against the pixels, as ORB-SLAM does after a loop. Keyframes that still hold observations give
 them; keyframes released from the local map give their landmarks (the pixels at which they saw
 their points, :class:`~pyvslam.mapping.map.Landmarks`). One keyframe is held fixed, the
-recognized one (ORB-SLAM holds one too, its first): the monocular scale is left free (a direction
-along which the error does not change, which the Levenberg-Marquardt damping holds still). A
+recognized one (ORB-SLAM holds one too, its first). The monocular scale is then free, a
+direction along which the error does not change, and the optimization may drift along it (it
+made the sweep preset's map 2.2 times as large after a blackout): the adjustment reports that
+drift (``scale``, the keyframes' distances from the held one, after to before), and the frames
+tracked from each keyframe are scaled with it (:meth:`~pyvslam.atlas.PoseRecord.rescale`). A
 second fixed keyframe would impose its baseline to the first on the whole map, and the next
 keyframe may be a frame away (measured on the loop and sweep presets: benchmarks/RESULTS.md).
 
@@ -124,9 +127,8 @@ def finish_global_adjustment(
     ids = [view.id for view in window.keyframes]
     by_id = {kf.id: kf for kf in the_map.keyframes}
     before = {k: kf.T_world_cam.copy() for k, kf in by_id.items()}
-    T_opt, xyz_opt = _held_scale(window, res.T_world_cam, res.points_xyz)
     after = {
-        k: orthonormalize(T_opt[i])
+        k: orthonormalize(res.T_world_cam[i])
         for i, k in enumerate(ids)
         if k in by_id and not window.problem.fixed[i]
     }
@@ -152,7 +154,7 @@ def finish_global_adjustment(
         the_map.generation,
         archived,
         window.point_ids[valid],
-        xyz_opt[valid],
+        res.points_xyz[valid],
         outliers,
     )
     stats = {
@@ -161,35 +163,22 @@ def finish_global_adjustment(
         "observations": len(window.obs_kf),
         "error_before": float(res.initial_error),
         "error_after": float(res.final_error),
+        "scale": _scale_drift(window, res.T_world_cam),
     }
     log.debug("global BA: %s", stats)
     return stats, {k: after[k] @ invert(before[k]) for k in before}
 
 
-def _held_scale(
-    window: Window, T_world_cam: np.ndarray, points_xyz: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The optimized keyframes and points at the map's scale before the adjustment.
-
-    With one keyframe held the error does not change when everything is scaled about that
-    keyframe's centre, and the optimization does drift along that direction (it scaled the
-    sweep preset's map by 2.2 after a blackout). The frames tracked from a keyframe, the motion
-    model and the points made while the adjustment ran are all at the scale before, so the
-    result is scaled back: by the least-squares ratio of the keyframes' distances from the
-    held one, after to before. With more keyframes held the scale is held already.
-    """
+def _scale_drift(window: Window, T_world_cam: np.ndarray) -> float:
+    """How many times larger the optimization made the map: the least-squares ratio of the
+    keyframes' distances from the held keyframe, after to before (1 with more than one held,
+    which holds the scale)."""
     fixed = np.flatnonzero(window.problem.fixed)
     if len(fixed) != 1:
-        return T_world_cam, points_xyz
+        return 1.0
     centre = T_world_cam[fixed[0], :3, 3]
     was = window.problem.T_world_cam[:, :3, 3] - centre
     now = T_world_cam[:, :3, 3] - centre
     norm = float((was * was).sum())
-    if not norm > 0:
-        return T_world_cam, points_xyz
-    s = float((now * was).sum()) / norm
-    if not s > 0:
-        return T_world_cam, points_xyz
-    T = T_world_cam.copy()
-    T[:, :3, 3] = centre + now / s
-    return T, centre + (points_xyz - centre) / s
+    s = float((now * was).sum()) / norm if norm > 0 else 1.0
+    return s if s > 0 else 1.0
