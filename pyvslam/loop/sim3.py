@@ -29,6 +29,7 @@ from ..geometry import sim3_inverse, sim3_matrix, sim3_parts  # noqa: F401  (par
 log = logging.getLogger(__name__)
 
 CHI2_2DOF_99 = 9.210  # chi-square, 2 degrees of freedom, 99 %: a pixel residual's gate
+RANSAC_BATCH = 50  # hypotheses fitted and judged at once
 
 
 @dataclass(frozen=True)
@@ -111,8 +112,9 @@ def ransac_sim3_3d(
     """
     p1, p2 = _check_pairs(points1, points2)
 
-    def inliers(s: float, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(p1 - (s * p2 @ R.T + t), axis=1) < threshold
+    def inliers(s: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        moved = s[:, None, None] * p2 @ R.transpose(0, 2, 1) + t[:, None]
+        return np.linalg.norm(p1 - moved, axis=2) < threshold
 
     return _ransac(p1, p2, inliers, iterations, min_inliers, probability, seed)
 
@@ -161,12 +163,13 @@ def ransac_sim3_reprojection(
     gate1 = chi2 * (np.ones(n) if sigma2_1 is None else np.asarray(sigma2_1, np.float64))
     gate2 = chi2 * (np.ones(n) if sigma2_2 is None else np.asarray(sigma2_2, np.float64))
 
-    def inliers(s: float, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        in1 = s * c2 @ R.T + t  # camera 2 points seen from camera 1
-        in2 = (c1 - t) @ R / s  # camera 1 points seen from camera 2
-        e1 = ((_project(in1, K1) - uv1) ** 2).sum(axis=1)
-        e2 = ((_project(in2, K2) - uv2) ** 2).sum(axis=1)
-        ahead = (in1[:, 2] > 0) & (in2[:, 2] > 0)
+    def inliers(s: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        # (K, N, 3): camera 2's points seen from camera 1, camera 1's from camera 2
+        in1 = s[:, None, None] * c2 @ R.transpose(0, 2, 1) + t[:, None]
+        in2 = (c1 - t[:, None]) @ R / s[:, None, None]
+        e1 = ((_project(in1, K1) - uv1) ** 2).sum(axis=2)
+        e2 = ((_project(in2, K2) - uv2) ** 2).sum(axis=2)
+        ahead = (in1[..., 2] > 0) & (in2[..., 2] > 0)
         with np.errstate(invalid="ignore"):
             return ahead & (e1 < gate1) & (e2 < gate2)
 
@@ -176,47 +179,79 @@ def ransac_sim3_reprojection(
 def _ransac(
     p1: np.ndarray,
     p2: np.ndarray,
-    inliers_of: Callable[[float, np.ndarray, np.ndarray], np.ndarray],
+    inliers_of: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
     iterations: int,
     min_inliers: int,
     probability: float,
     seed: int,
 ) -> Sim3Estimate | None:
-    """Best 3-point hypothesis by inlier count (first on ties), refitted to its inliers."""
+    """Best 3-point hypothesis by inlier count (first on ties), refitted to its inliers.
+
+    ``inliers_of`` judges K hypotheses at once (scales (K,), rotations (K, 3, 3), translations
+    (K, 3)) and returns (K, N) masks. The hypotheses are drawn, fitted and judged
+    ``RANSAC_BATCH`` at a time and then taken in order, one by one, as a loop over single
+    draws would take them: the same samples, the same best and the same stop.
+    """
     n = len(p1)
     if n < 3:
         return None
     rng = np.random.default_rng(seed)
     best_mask, best_count, needed, drawn = None, -1, iterations, 0
     while drawn < min(iterations, needed):
-        drawn += 1
-        pick = rng.choice(n, 3, replace=False)
-        fit = _try_fit(p2[pick], p1[pick])
-        if fit is None:
-            continue
-        mask = inliers_of(*fit)
-        count = int(mask.sum())
-        if count > best_count:
-            best_mask, best_count = mask, count
-            needed = _iterations_needed(count / n, probability, iterations)
+        k = min(RANSAC_BATCH, min(iterations, needed) - drawn)
+        picks = np.stack([rng.choice(n, 3, replace=False) for _ in range(k)])
+        s, R, t, ok = _fit_samples(p2[picks], p1[picks])
+        masks = np.zeros((k, n), bool)
+        if ok.any():
+            masks[ok] = inliers_of(s[ok], R[ok], t[ok])
+        counts = masks.sum(axis=1)
+        for j in range(k):
+            drawn += 1
+            if ok[j] and counts[j] > best_count:
+                best_mask, best_count = masks[j], int(counts[j])
+                needed = _iterations_needed(best_count / n, probability, iterations)
+            if drawn >= min(iterations, needed):
+                break
     if best_mask is None or best_count < max(min_inliers, 3):
         log.debug("Sim(3) RANSAC: %d inliers of %d, need %d", max(best_count, 0), n, min_inliers)
         return None
     # The refit uses every inlier; it is kept only where it keeps at least as many.
     fit = _try_fit(p2[best_mask], p1[best_mask])
     if fit is not None:
-        refit_mask = inliers_of(*fit)
+        refit_mask = inliers_of(np.array([fit[0]]), fit[1][None], fit[2][None])[0]
         if refit_mask.sum() >= best_count:
             return Sim3Estimate(fit[0], fit[1], fit[2], refit_mask, drawn)
     s, R, t = sim3_from_points(p2[best_mask], p1[best_mask])
     return Sim3Estimate(s, R, t, best_mask, drawn)
 
 
+def _fit_samples(
+    p2: np.ndarray, p1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`sim3_from_points` of K samples (K, 3, 3) at once, the same arithmetic row by row:
+    scales (K,), rotations (K, 3, 3), translations (K, 3), and (K,) bool, False where a sample
+    is degenerate."""
+    m = p2.shape[1]
+    mu2, mu1 = p2.mean(axis=1), p1.mean(axis=1)
+    x2, x1 = p2 - mu2[:, None], p1 - mu1[:, None]
+    var2 = (x2**2).sum(axis=(1, 2)) / m
+    U, D, Vt = np.linalg.svd(x1.transpose(0, 2, 1) @ x2 / m)
+    ok = (var2 > 0) & (D[:, 1] > 1e-12 * np.maximum(D[:, 0], 1e-300))
+    sign = np.ones((len(p2), 3))
+    sign[:, 2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt))  # no reflection
+    sign[sign[:, 2] == 0, 2] = 1.0
+    R = U * sign[:, None, :] @ Vt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = (D * sign).sum(axis=1) / var2
+    t = mu1 - (scale[:, None, None] * R @ mu2[:, :, None])[:, :, 0]
+    return scale, R, t, ok
+
+
 def _try_fit(p2: np.ndarray, p1: np.ndarray) -> tuple[float, np.ndarray, np.ndarray] | None:
     try:
         return sim3_from_points(p2, p1)
     except PyVslamError:
-        return None  # a degenerate sample; RANSAC draws another
+        return None  # too few inliers or all on one line
 
 
 def _iterations_needed(inlier_ratio: float, probability: float, cap: int) -> int:
@@ -245,4 +280,4 @@ def _to_camera(X_world: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
 def _project(X_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         uvw = X_cam @ np.asarray(K, np.float64).T
-        return uvw[:, :2] / uvw[:, 2:3]
+        return uvw[..., :2] / uvw[..., 2:3]
