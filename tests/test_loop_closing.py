@@ -3,8 +3,9 @@ exact truth at half KITTI's resolution (620x188, 320 frames, about 40 s to rende
 
 Measured (seed 0): without loop closing ATE RMSE 1.459 m; with it one loop, closed at frame
 306 against keyframe 5 (frame 19) once the keyframe after it found the place again, 85
-inliers, ATE 0.426 m (0.29 of it; its global bundle adjustment written after the last frame),
-0.425 m with the global bundle adjustment written at once. The bounds below are the goal (at
+inliers, ATE 0.437 m (0.30 of it; its global bundle adjustment written after the last frame,
+which drifted the scale by 7 %, and the frames scaled with it), 0.431 m with the global bundle
+adjustment written at once. The bounds below are the goal (at
 most half the error without loop closing) and 1.5x the measured error.
 """
 
@@ -55,7 +56,7 @@ def test_the_loop_is_closed_once_where_the_drive_passes_its_start(runs):
 def test_loop_closing_halves_the_error_at_least(runs):
     on, off = runs["on"].ate.rmse, runs["off"].ate.rmse
     assert on <= 0.5 * off, (on, off)
-    assert on < 0.64  # measured 0.426 m
+    assert on < 0.64  # measured 0.437 m
     assert len(runs["on"].trajectory) == len(runs["off"].trajectory) == 320
     assert not runs["off"].loops and runs["off"].counts["loops"] == 0
 
@@ -85,7 +86,7 @@ def test_a_global_adjustment_written_at_once_closes_the_loop_as_well(runs):
     at_once, later = runs["at_once"], runs["on"]
     assert len(at_once.loops) == 1 and at_once.loops[0]["global_ba"]["points"] > 1000
     assert at_once.ate.rmse <= 0.5 * runs["off"].ate.rmse, at_once.ate.rmse
-    assert at_once.ate.rmse < 0.64  # measured 0.425 m
+    assert at_once.ate.rmse < 0.64  # measured 0.431 m
     assert later.loops[0]["frame"] == at_once.loops[0]["frame"]
 
 
