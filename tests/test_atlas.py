@@ -146,6 +146,27 @@ class _Answered:
         return self.res
 
 
+def _window(keyframes: list, seen_by: int, point_ids: np.ndarray):
+    """A global adjustment's window over ``keyframes`` (the first held) whose points
+    ``point_ids`` are each seen once, by keyframe ``seen_by`` (an index into them)."""
+    from types import SimpleNamespace
+
+    n = len(point_ids)
+    fixed = np.zeros(len(keyframes), bool)
+    fixed[0] = True
+    return SimpleNamespace(
+        keyframes=keyframes,
+        point_ids=point_ids,
+        obs_kf=np.full(n, seen_by),
+        obs_kp=np.arange(n),
+        problem=SimpleNamespace(
+            fixed=fixed,
+            obs_point=np.arange(n),
+            T_world_cam=np.stack([kf.T_world_cam for kf in keyframes]),
+        ),
+    )
+
+
 def test_a_late_global_adjustment_moves_what_was_made_meanwhile_with_its_parent():
     from types import SimpleNamespace
 
@@ -155,17 +176,7 @@ def test_a_late_global_adjustment_moves_what_was_made_meanwhile_with_its_parent(
     n = ids.shape[1]
     # the snapshot: keyframes 0 (fixed), 1, 2; the points of keyframe 2; one observation each
     in_window = [m.keyframes[k] for k in (0, 1, 2)]
-    window = SimpleNamespace(
-        keyframes=in_window,
-        point_ids=ids[2],
-        obs_kf=np.full(n, 2),
-        obs_kp=np.arange(n),
-        problem=SimpleNamespace(
-            fixed=np.array([True, False, False]),
-            obs_point=np.arange(n),
-            T_world_cam=np.stack([kf.T_world_cam for kf in in_window]),
-        ),
-    )
+    window = _window(in_window, 2, ids[2])
     # what the optimization made of keyframes 1 and 2 (turned, at their distances from 0)
     G1, G2 = _pose(1.0, -4.0), _pose(2.0, 10.0)
     P = m.xyz[ids[2]] + 0.25
@@ -212,17 +223,7 @@ def test_the_frames_of_a_map_a_global_adjustment_scaled_scale_with_it():
     m, ids = _map_with_points()
     n = ids.shape[1]
     in_window = list(m.keyframes)  # keyframe 0 (at the origin) held, 1-3 optimized
-    window = SimpleNamespace(
-        keyframes=in_window,
-        point_ids=ids[3],
-        obs_kf=np.full(n, 3),
-        obs_kp=np.arange(n),
-        problem=SimpleNamespace(
-            fixed=np.array([True, False, False, False]),
-            obs_point=np.arange(n),
-            T_world_cam=np.stack([kf.T_world_cam for kf in in_window]),
-        ),
-    )
+    window = _window(in_window, 3, ids[3])
     # the same shape 2.2 times as large about the held keyframe's centre: the same error
     grown = np.stack([kf.T_world_cam for kf in in_window])
     grown[1:, :3, 3] *= 2.2
