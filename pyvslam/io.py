@@ -263,7 +263,9 @@ def read_kitti(source: Source, timestamps: np.ndarray | None = None) -> Trajecto
         T = np.eye(4)
         T[:3, :] = values.reshape(3, 4)
         R = T[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > ROTATION_TOLERANCE or np.linalg.det(R) < 0:
+        with np.errstate(over="ignore", invalid="ignore"):  # huge entries: inf or nan, refused
+            error, det = np.abs(R.T @ R - np.eye(3)).max(), np.linalg.det(R)
+        if not (error <= ROTATION_TOLERANCE and det > 0):
             raise TrajectoryFileError(
                 f"{where(name, number)}: the 3x3 block is not a rotation matrix"
             )
