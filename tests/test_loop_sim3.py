@@ -160,4 +160,7 @@ def test_the_batched_ransac_draws_and_picks_as_one_draw_at_a_time(outliers):
     refit = np.linalg.norm(p1 - (s * p2 @ R.T + t), axis=1) < 0.05
     expected = refit if refit.sum() >= best.sum() else best
     assert np.array_equal(est.inliers, expected)
-    assert est.scale == s and np.array_equal(est.R, R) and np.array_equal(est.t, t)
+    # equal here to the last bit; another BLAS may round a stacked product in its own way
+    np.testing.assert_allclose([est.scale], [s], rtol=1e-12)
+    np.testing.assert_allclose(est.R, R, atol=1e-12)
+    np.testing.assert_allclose(est.t, t, atol=1e-12)
