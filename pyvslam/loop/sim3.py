@@ -76,17 +76,10 @@ def sim3_from_points(
     p1 = np.asarray(points1, np.float64)
     if p2.shape != p1.shape or p2.ndim != 2 or p2.shape[1] != 3 or len(p2) < 3:
         raise PyVslamError(f"need two (N, 3) point sets with N >= 3, got {p2.shape}, {p1.shape}")
-    mu2, mu1 = p2.mean(axis=0), p1.mean(axis=0)
-    x2, x1 = p2 - mu2, p1 - mu1
-    var2 = float((x2**2).sum()) / len(p2)
-    U, D, Vt = np.linalg.svd(x1.T @ x2 / len(p2))
-    if var2 <= 0 or D[1] <= 1e-12 * max(D[0], 1e-300):
+    scale, R, t, ok = _fit_samples(p2[None], p1[None])
+    if not ok[0]:
         raise PyVslamError("the points are collinear or coincide: no unique Sim(3)")
-    sign = np.ones(3)
-    sign[2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt)) or 1.0  # no reflection
-    R = U @ np.diag(sign) @ Vt
-    scale = float((D * sign).sum() / var2)
-    return scale, R, mu1 - scale * R @ mu2
+    return float(scale[0]), R[0], t[0]
 
 
 def ransac_sim3_3d(
@@ -228,9 +221,9 @@ def _ransac(
 def _fit_samples(
     p2: np.ndarray, p1: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`sim3_from_points` of K samples (K, 3, 3) at once, the same arithmetic row by row:
-    scales (K,), rotations (K, 3, 3), translations (K, 3), and (K,) bool, False where a sample
-    is degenerate."""
+    """Umeyama's closed form for K point sets (K, N, 3) at once (:func:`sim3_from_points` is
+    the case K = 1): scales (K,), rotations (K, 3, 3), translations (K, 3), and (K,) bool,
+    False where a set is degenerate (collinear or coincident points)."""
     m = p2.shape[1]
     mu2, mu1 = p2.mean(axis=1), p1.mean(axis=1)
     x2, x1 = p2 - mu2[:, None], p1 - mu1[:, None]
