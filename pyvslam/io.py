@@ -20,6 +20,7 @@ import json
 import logging
 import math
 import os
+import secrets
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -78,27 +79,37 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[IO[Any]]:
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_write mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.fchmod(fd, 0o666 & ~current_umask())  # mkstemp's 0600 would stay after the rename
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    encoding = None if "b" in mode else "utf-8"
-    try:
+        # Named here, not by tempfile.mkstemp: a Ctrl-C can land anywhere, also between the file's
+        # creation and the moment its name is known, and the clean-up below needs the name first.
+        while True:
+            tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+            try:  # O_EXCL: never another's file; the umask applies as it would to open(path, "w")
+                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+                break
+            except FileExistsError:
+                tmp = None
+        encoding = None if "b" in mode else "utf-8"
         with os.fdopen(fd, mode, encoding=encoding) as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
+        os.replace(tmp, path)
     except OSError as exc:  # a full disk (ENOSPC) or a vanished folder: the user's to fix
-        with contextlib.suppress(OSError):
-            os.unlink(tmp_name)
+        _remove_quietly(tmp)
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp_name)
+    except BaseException:  # the writer's own error, or an interrupt
+        _remove_quietly(tmp)
         raise
+
+
+def _remove_quietly(tmp: Path | None) -> None:
+    """Remove an unfinished temporary file, if there is one (after a rename there is none)."""
+    if tmp is not None:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def poses_from_tq(positions: np.ndarray, quats_xyzw: np.ndarray) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -233,6 +234,47 @@ def test_atomic_write_keeps_old_file_when_writer_raises(tmp_path):
         raise RuntimeError("crashed mid-way")
     assert path.read_text() == "old contents\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["traj.txt"]
+
+
+def test_atomic_write_leaves_no_temporary_file_wherever_an_interrupt_lands(tmp_path):
+    """A Ctrl-C raised at each line of the writer in turn (from before the temporary file exists
+    to after its rename): the destination holds the old or the new contents, nothing else is left.
+
+    Only the lines of ``pyvslam/io.py`` are interrupted: one inside a lock of the standard library
+    would leave that lock held, which no real Ctrl-C that ends the program has to care about."""
+    path = tmp_path / "traj.txt"
+    path.write_text("old\n")
+
+    def interrupt_at(k: int):
+        count = 0
+
+        def tracer(frame, event, arg):
+            nonlocal count
+            if event == "line" and frame.f_code.co_filename == pio.__file__:
+                count += 1
+                if count == k:
+                    raise KeyboardInterrupt(f"line {k}")
+            return tracer
+
+        return tracer
+
+    finished = False
+    for k in range(1, 500):
+        sys.settrace(interrupt_at(k))
+        try:
+            with pio.atomic_write(path) as handle:
+                handle.write("new\n")
+            finished = True
+        except KeyboardInterrupt:
+            pass
+        finally:
+            sys.settrace(None)
+        assert path.read_text() in ("old\n", "new\n"), k
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["traj.txt"], k
+        if finished:
+            break
+        path.write_text("old\n")
+    assert finished and k > 5  # every line of the write was interrupted once
 
 
 def test_writers_keep_old_file_on_unserializable_or_bad_input(tmp_path):
