@@ -29,7 +29,12 @@ from .types import TrackState, Trajectory
 
 log = logging.getLogger(__name__)
 
-CHECKPOINT_EVERY = 50  # frames between checkpoints of trajectory.tum and run.json
+# Checkpoints of every output file while a run goes, for a run killed without clean-up (SIGKILL,
+# out of memory): at most one every CHECKPOINT_S seconds, and at most CHECKPOINT_SHARE of the
+# run's time (run.json grows with the frames, so a checkpoint every so many frames would cost a
+# long run more and more). A run that ends any other way writes its files at the end.
+CHECKPOINT_S = 10.0
+CHECKPOINT_SHARE = 0.05
 
 
 @dataclass
@@ -386,6 +391,7 @@ class _RunState:
             mininterval=0.1 if sys.stderr.isatty() else 1.0,
         )
         start = time.perf_counter()
+        saved_at, save_s = start, 0.0  # the last checkpoint: when, and how long it took
         frames = prepared_frames(
             self.vo,
             self.sequence.frame,
@@ -404,8 +410,13 @@ class _RunState:
                     refresh=False,
                 )
                 bar.update(1)
-                if self.folder is not None and (index + 1) % CHECKPOINT_EVERY == 0:
+                now = time.perf_counter()
+                if self.folder is not None and now - saved_at >= max(
+                    CHECKPOINT_S, save_s / CHECKPOINT_SHARE
+                ):
                     self.write(partial=True, with_eval=False)
+                    saved_at = time.perf_counter()
+                    save_s = saved_at - now
         finally:
             frames.close()  # stops the front-end threads (after their current frames)
             bar.close()

@@ -324,3 +324,38 @@ def test_an_interrupt_while_plotting_leaves_run_json_and_the_trajectory_in_agree
     assert record["frames_processed"] == 20
     assert record["frames_posed"] == len(traj) >= 10
     assert record["ate"] is not None and (out / "ate.json").exists()
+
+
+def _checkpoints(tmp_path, monkeypatch, every_s: float, share: float) -> list[dict]:
+    """run.json as each write of an 8-frame run of the demo clip left it, in order."""
+    import pyvslam.api
+
+    monkeypatch.setattr(pyvslam.api, "CHECKPOINT_S", every_s)
+    monkeypatch.setattr(pyvslam.api, "CHECKPOINT_SHARE", share)
+    written, write = [], pyvslam.api._RunState.write
+
+    def recording_write(self, partial: bool, with_eval: bool) -> None:
+        write(self, partial, with_eval)
+        written.append(json.loads((self.folder.path / "run.json").read_text()))
+
+    monkeypatch.setattr(pyvslam.api._RunState, "write", recording_write)
+    out = tmp_path / "out"
+    assert cli.main(["run", "--no-progress", "--max-frames", "8", "--out", str(out)]) == 0
+    return written
+
+
+def test_checkpoints_hold_the_frames_so_far(tmp_path, monkeypatch):
+    """A checkpoint whenever the time allows (here: after every frame) is a partial run.json
+    of the frames processed so far; the last write is the whole run."""
+    written = _checkpoints(tmp_path, monkeypatch, every_s=0.0, share=1e9)
+    assert [(r["partial"], r["frames_processed"]) for r in written] == [
+        *((True, k) for k in range(1, 9)),
+        (False, 8),
+    ]
+    assert all(len(r["frames"]) == r["frames_processed"] for r in written)
+
+
+def test_a_short_run_writes_its_files_once(tmp_path, monkeypatch):
+    """Ten seconds between checkpoints: a run of a few frames writes only at its end."""
+    written = _checkpoints(tmp_path, monkeypatch, every_s=10.0, share=0.05)
+    assert [(r["partial"], r["frames_processed"]) for r in written] == [(False, 8)]
