@@ -355,7 +355,13 @@ def test_checkpoints_hold_the_frames_so_far(tmp_path, monkeypatch):
     assert all(len(r["frames"]) == r["frames_processed"] for r in written)
 
 
-def test_a_short_run_writes_its_files_once(tmp_path, monkeypatch):
-    """Ten seconds between checkpoints: a run of a few frames writes only at its end."""
-    written = _checkpoints(tmp_path, monkeypatch, every_s=10.0, share=0.05)
+def test_checkpoints_take_at_most_their_share_of_the_run(tmp_path, monkeypatch):
+    """After a checkpoint that took t seconds the next waits t / share: with a share of 1e-9, the
+    one after the first frame is the last before the end."""
+    written = _checkpoints(tmp_path, monkeypatch, every_s=0.0, share=1e-9)
+    assert [(r["partial"], r["frames_processed"]) for r in written] == [(True, 1), (False, 8)]
+
+
+def test_a_run_shorter_than_the_interval_writes_its_files_once(tmp_path, monkeypatch):
+    written = _checkpoints(tmp_path, monkeypatch, every_s=3600.0, share=0.05)
     assert [(r["partial"], r["frames_processed"]) for r in written] == [(False, 8)]
