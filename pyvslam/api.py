@@ -373,6 +373,7 @@ class _RunState:
         self.n_total, self.do_evaluate = n_total, evaluate
         self.records: list[dict[str, Any]] = []
         self.seconds = 0.0
+        self.checkpoints = {"count": 0, "seconds": 0.0}  # written while the run went
         self.result: RunResult | None = None
         self.viewer: Any = None  # viz.live.LiveViewer with --viz/--rrd
 
@@ -417,6 +418,8 @@ class _RunState:
                     self.write(partial=True, with_eval=False)
                     saved_at = time.perf_counter()
                     save_s = saved_at - now
+                    self.checkpoints["count"] += 1
+                    self.checkpoints["seconds"] += save_s
         finally:
             frames.close()  # stops the front-end threads (after their current frames)
             bar.close()
@@ -528,6 +531,7 @@ class _RunState:
                 "frames_posed": len(traj),
                 "seconds": round(self.seconds, 3),
                 "fps": round(len(self.records) / self.seconds, 3) if self.seconds > 0 else 0.0,
+                "checkpoints": {k: round(v, 3) for k, v in self.checkpoints.items()},
                 "counts": self.counts(),
                 "breaks": list(getattr(self.vo, "breaks", [])),
                 "losses": list(getattr(self.vo, "losses", [])),

@@ -353,6 +353,7 @@ def test_checkpoints_hold_the_frames_so_far(tmp_path, monkeypatch):
         (False, 8),
     ]
     assert all(len(r["frames"]) == r["frames_processed"] for r in written)
+    assert [r["checkpoints"]["count"] for r in written] == [*range(8), 8]
 
 
 def test_checkpoints_take_at_most_their_share_of_the_run(tmp_path, monkeypatch):
@@ -365,3 +366,4 @@ def test_checkpoints_take_at_most_their_share_of_the_run(tmp_path, monkeypatch):
 def test_a_run_shorter_than_the_interval_writes_its_files_once(tmp_path, monkeypatch):
     written = _checkpoints(tmp_path, monkeypatch, every_s=3600.0, share=0.05)
     assert [(r["partial"], r["frames_processed"]) for r in written] == [(False, 8)]
+    assert written[0]["checkpoints"] == {"count": 0, "seconds": 0.0}
