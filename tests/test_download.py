@@ -238,3 +238,80 @@ def test_cli_download(tmp_path, server, capsys):
     assert rc == 0 and f"ready in {tmp_path / 'TUM' / FOLDER}" in capsys.readouterr().out
     assert cli_main(["download", "KITTI/00", "--data-root", str(tmp_path)]) == 1
     assert "data_odometry_gray.zip" in capsys.readouterr().err
+
+
+def _archive_with(tmp_path: Path, *bad: tarfile.TarInfo) -> Path:
+    """The tiny TUM folder as a .tgz file, with the members ``bad`` added."""
+    path = tmp_path / "archive.tgz"
+    with (
+        tarfile.open(fileobj=io.BytesIO(ARCHIVE), mode="r:gz") as src,
+        tarfile.open(path, "w:gz") as tar,
+    ):
+        for member in src.getmembers():
+            tar.addfile(member, src.extractfile(member))
+        for info in bad:
+            tar.addfile(info, io.BytesIO(b"x" * info.size) if info.isfile() else None)
+    return path
+
+
+def _member(name: str, kind: bytes = tarfile.REGTYPE, link: str = "") -> tarfile.TarInfo:
+    info = tarfile.TarInfo(name)
+    info.type, info.linkname, info.size = kind, link, 1 if kind == tarfile.REGTYPE else 0
+    return info
+
+
+@pytest.fixture(params=["python's filter", "own check"])
+def extraction(request, monkeypatch):
+    """Both ways of refusing members: Python's ``filter="data"`` (3.11.4 on) and the check made
+    where it is missing (Debian 12's 3.11.2)."""
+    if request.param == "own check":
+        monkeypatch.delattr(tarfile, "data_filter", raising=False)
+    elif not hasattr(tarfile, "data_filter"):
+        pytest.skip("this Python has no tarfile.data_filter (before 3.11.4)")
+    return request.param
+
+
+def test_a_plain_archive_is_extracted_either_way(tmp_path, extraction):
+    from pyvslam.datasets.download import extract_into_place
+
+    target = tmp_path / "data" / FOLDER
+    target.parent.mkdir()
+    extract_into_place(_archive_with(tmp_path), target)
+    assert sorted(p.name for p in (target / "rgb").iterdir()) == [
+        "1305031102.000000.png", "1305031102.100000.png", "1305031102.200000.png"
+    ]  # fmt: skip
+    assert sorted(p.name for p in target.parent.iterdir()) == [FOLDER]
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        _member(f"{FOLDER}/../../escaped.txt"),
+        _member(f"{FOLDER}/link", tarfile.SYMTYPE, "../../escaped.txt"),
+        _member(f"{FOLDER}/hard", tarfile.LNKTYPE, "../escaped.txt"),
+        _member(f"{FOLDER}/dev", tarfile.CHRTYPE),
+    ],
+    ids=["dot-dot path", "symlink out", "hard link out", "device"],
+)
+def test_a_member_outside_the_folder_refuses_the_archive(tmp_path, extraction, bad):
+    from pyvslam.datasets.download import extract_into_place
+
+    target = tmp_path / "data" / FOLDER
+    target.parent.mkdir()
+    archive = _archive_with(tmp_path, bad)
+    with pytest.raises(DownloadError, match="not a valid .tgz archive"):
+        extract_into_place(archive, target)
+    assert not archive.exists() and not (tmp_path / "escaped.txt").exists()
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["data"]
+
+
+def test_an_absolute_member_is_refused_by_the_own_check(tmp_path, monkeypatch):
+    """Python's filter strips the leading slash; the check without it refuses the archive."""
+    from pyvslam.datasets.download import extract_into_place
+
+    monkeypatch.delattr(tarfile, "data_filter", raising=False)
+    target = tmp_path / "data" / FOLDER
+    target.parent.mkdir()
+    with pytest.raises(DownloadError, match="not a valid .tgz archive"):
+        extract_into_place(_archive_with(tmp_path, _member(str(tmp_path / "abs.txt"))), target)
+    assert not (tmp_path / "abs.txt").exists()

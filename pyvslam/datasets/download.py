@@ -260,7 +260,7 @@ def extract_into_place(archive: Path, target: Path) -> None:
     try:
         try:
             with tarfile.open(archive, "r:*") as tar:
-                tar.extractall(tmp, filter="data")  # "data" refuses absolute paths and links out
+                _extract_safely(tar, tmp)
         except (tarfile.TarError, EOFError, OSError) as exc:
             archive.unlink()
             raise DownloadError(
@@ -272,3 +272,28 @@ def extract_into_place(archive: Path, target: Path) -> None:
         os.replace(source, target)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _extract_safely(tar: tarfile.TarFile, dest: Path) -> None:
+    """Extract every member into ``dest``, refusing any that would land or link outside it.
+
+    Python's own check (``filter="data"``) exists from 3.11.4 on; before it (Debian 12's 3.11.2)
+    the same rules are checked here: no absolute or ``..`` path, no link pointing out of
+    ``dest``, no device or pipe. A refused member raises ``tarfile.TarError``, as the filter does.
+    """
+    if hasattr(tarfile, "data_filter"):
+        tar.extractall(dest, filter="data")
+        return
+    root = dest.resolve()
+    for member in tar.getmembers():
+        where = (root / member.name).resolve()
+        if member.issym():
+            points_to = (where.parent / member.linkname).resolve()
+        elif member.islnk():
+            points_to = (root / member.linkname).resolve()
+        else:
+            points_to = where
+        inside = all(path == root or root in path.parents for path in (where, points_to))
+        if not inside or member.isdev() or Path(member.name).is_absolute():
+            raise tarfile.TarError(f"{member.name!r} would be written outside {dest}")
+    tar.extractall(dest)  # every member checked above
