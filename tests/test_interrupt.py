@@ -88,7 +88,9 @@ def test_sigint_leaves_a_valid_partial_run(tmp_path):
     wait_for(lambda: frames_shown(log) >= 2, proc, "two frames were processed")
     helpers = _helper_children(proc.pid)
     if helpers:  # a terminal's Ctrl-C reaches the bundle-adjustment helper too: it ignores it
-        time.sleep(0.1)  # past the interpreter's start: the helper's first line ignores it
+        # from its first line on, once its interpreter has started (on a busy machine that
+        # takes a while): the kernel's mask of ignored signals says when
+        wait_for(lambda: _ignores_sigint(helpers[0]), proc, "the helper ignored SIGINT")
         os.kill(helpers[0], signal.SIGINT)
         time.sleep(0.2)
         assert Path(f"/proc/{helpers[0]}").exists()
@@ -105,6 +107,14 @@ def test_sigint_leaves_a_valid_partial_run(tmp_path):
     while any(Path(f"/proc/{h}").exists() for h in helpers) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(Path(f"/proc/{h}").exists() for h in helpers), "the helper outlived its run"
+
+
+def _ignores_sigint(pid: int) -> bool:
+    """Whether process ``pid`` ignores SIGINT (``SigIgn`` in Linux's /proc status)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigIgn:"):
+            return bool(int(line.split()[1], 16) >> (signal.SIGINT - 1) & 1)
+    return False
 
 
 def _helper_children(pid: int) -> list[int] | None:
