@@ -15,7 +15,7 @@ import pytest
 
 from pyvslam.cli import main as cli_main
 from pyvslam.datasets import open_sequence, registry
-from pyvslam.datasets.download import download
+from pyvslam.datasets.download import download, extract_into_place
 from pyvslam.errors import DownloadError
 
 FOLDER = "rgbd_dataset_freiburg1_xyz"
@@ -260,6 +260,12 @@ def _member(name: str, kind: bytes = tarfile.REGTYPE, link: str = "") -> tarfile
     return info
 
 
+def _target(tmp_path: Path) -> Path:
+    """Where the archive's folder goes: ``data/<FOLDER>``, its parent made, itself not."""
+    (tmp_path / "data").mkdir()
+    return tmp_path / "data" / FOLDER
+
+
 @pytest.fixture(params=["python's filter", "own check"])
 def extraction(request, monkeypatch):
     """Both ways of refusing members: Python's ``filter="data"`` (3.11.4 on) and the check made
@@ -272,10 +278,7 @@ def extraction(request, monkeypatch):
 
 
 def test_a_plain_archive_is_extracted_either_way(tmp_path, extraction):
-    from pyvslam.datasets.download import extract_into_place
-
-    target = tmp_path / "data" / FOLDER
-    target.parent.mkdir()
+    target = _target(tmp_path)
     extract_into_place(_archive_with(tmp_path), target)
     assert sorted(p.name for p in (target / "rgb").iterdir()) == [
         "1305031102.000000.png", "1305031102.100000.png", "1305031102.200000.png"
@@ -294,10 +297,7 @@ def test_a_plain_archive_is_extracted_either_way(tmp_path, extraction):
     ids=["dot-dot path", "symlink out", "hard link out", "device"],
 )
 def test_a_member_outside_the_folder_refuses_the_archive(tmp_path, extraction, bad):
-    from pyvslam.datasets.download import extract_into_place
-
-    target = tmp_path / "data" / FOLDER
-    target.parent.mkdir()
+    target = _target(tmp_path)
     archive = _archive_with(tmp_path, bad)
     with pytest.raises(DownloadError, match="not a valid .tgz archive"):
         extract_into_place(archive, target)
@@ -307,11 +307,8 @@ def test_a_member_outside_the_folder_refuses_the_archive(tmp_path, extraction, b
 
 def test_an_absolute_member_is_refused_by_the_own_check(tmp_path, monkeypatch):
     """Python's filter strips the leading slash; the check without it refuses the archive."""
-    from pyvslam.datasets.download import extract_into_place
-
     monkeypatch.delattr(tarfile, "data_filter", raising=False)
-    target = tmp_path / "data" / FOLDER
-    target.parent.mkdir()
+    target = _target(tmp_path)
     with pytest.raises(DownloadError, match="not a valid .tgz archive"):
         extract_into_place(_archive_with(tmp_path, _member(str(tmp_path / "abs.txt"))), target)
     assert not (tmp_path / "abs.txt").exists()
