@@ -47,8 +47,8 @@ class RunResult:
         trajectory: every posed frame (final estimates).
         keyframes: keyframe poses.
         frames: per-frame records (dicts as written to run.json).
-        counts: frames per tracking state, plus relocalizations, reinitializations, loops
-            and merges.
+        counts: frames per tracking state, plus relocalizations, reinitializations, loops,
+            merges and culled keyframes (``mapping.cull_keyframe_share``).
         ate: the evaluation (``pyvslam.evaluation.AteResult``) or None without ground truth.
         out_dir: the results folder, or None when nothing was written.
         partial: True when the run stopped before the last frame.
@@ -443,7 +443,7 @@ class _RunState:
         for rec in self.records:
             out[rec["state"]] += 1
         vo_counts = getattr(self.vo, "counts", {}) or {}
-        for key in ("relocalizations", "reinitializations", "loops", "merges"):
+        for key in ("relocalizations", "reinitializations", "loops", "merges", "culled_keyframes"):
             out[key] = int(vo_counts.get(key, 0))
         return out
 

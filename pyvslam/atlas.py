@@ -78,6 +78,15 @@ class PoseRecord:
         """A frame posed at ``T_world_cam`` (4, 4) while ``reference`` was where it is now."""
         self._rows.append((timestamp, reference, reference.T_cam_world @ T_world_cam))
 
+    def reparent(self, culled: Keyframe, successor: Keyframe) -> None:
+        """The frames posed from ``culled`` (and ``culled`` itself, now no keyframe) are posed
+        from ``successor`` from now on, where they are now; ``culled`` leaves the keyframes."""
+        T_new_old = successor.T_cam_world @ culled.T_world_cam
+        for i, (t, kf, T) in enumerate(self._rows):
+            if kf is culled:
+                self._rows[i] = (t, successor, T_new_old @ T)
+        self.keyframes.remove(culled)
+
     def rescale(self, scales: dict[int, float]) -> None:
         """Keyframes (id -> scale) whose surroundings were scaled: so are their frames' offsets."""
         for i, (t, kf, T) in enumerate(self._rows):

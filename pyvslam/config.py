@@ -178,6 +178,12 @@ class MappingConfig:
     cull_found_ratio: float = num(0.25, 0.0, 1.0)
     # keyframes with full data; older ones keep only their pose
     keep_keyframes: int = num(20, 2, COUNT)
+    # ORB-SLAM's keyframe culling: a keyframe of which at least this share of points is also
+    # seen by cull_keyframe_observers other keyframes, each at the same or a finer scale (one
+    # pyramid level coarser at most), is redundant and gives up its observations (ORB-SLAM's
+    # 0.9; 0: never). Its pose stays; its frames follow the next keyframe.
+    cull_keyframe_share: float = num(0.0, 0.0, 1.0)
+    cull_keyframe_observers: int = num(3, 1, COUNT)
 
 
 @dataclasses.dataclass(frozen=True)

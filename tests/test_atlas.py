@@ -251,3 +251,23 @@ def test_the_frames_of_a_map_a_global_adjustment_scaled_scale_with_it():
     t, poses = traj.timestamps, traj.T_world_cam
     frame = poses[list(t).index(2.5)]
     np.testing.assert_allclose(frame[:3, 3], [2.2 * 2.5, 0, 0], atol=1e-12)  # 1.1 m past it
+
+
+def test_the_frames_of_a_culled_keyframe_follow_the_next_one():
+    m, _ = _map_with_points(n_kf=3)
+    kf0, kf1, kf2 = m.keyframes
+    record = PoseRecord()
+    for kf in (kf0, kf1):
+        record.add_keyframe(kf)
+    record.add_frame(1.5, kf1, _pose(1.5, 5.0))
+    record.add_keyframe(kf2)
+    before = record.trajectory().T_world_cam
+    m.cull_keyframe(kf1)
+    record.reparent(kf1, kf2)
+    np.testing.assert_allclose(record.trajectory().T_world_cam, before, atol=1e-12)
+    assert [kf.id for kf in record.keyframes] == [0, 2]
+    m.set_keyframe_pose(kf2, _pose(2.0, 0.0) @ _pose(0.1))  # kf2 moves 0.1 m: so do they
+    moved = record.trajectory().T_world_cam
+    np.testing.assert_allclose(moved[1][:3, 3] - before[1][:3, 3], [0.1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(moved[2][:3, 3] - before[2][:3, 3], [0.1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(moved[0], before[0])

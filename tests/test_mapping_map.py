@@ -1,4 +1,4 @@
-"""Map bookkeeping (ids, observations, release of old keyframes) and triangulation."""
+"""Map bookkeeping (ids, observations, release and culling of keyframes) and triangulation."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from pyvslam.config import MappingConfig
 from pyvslam.geometry import invert, project_world
-from pyvslam.mapping.keyframes import cull_recent_points, need_keyframe
+from pyvslam.mapping.keyframes import cull_recent_points, cull_redundant_keyframes, need_keyframe
 from pyvslam.mapping.map import Map
 from pyvslam.mapping.triangulation import triangulate_pair
 from pyvslam.types import Keypoints
@@ -167,3 +167,62 @@ def test_living_forgets_the_ids_of_dead_points():
     tracked = np.array([ids[0], -1, ids[1], ids[2], ids[3]])
     assert m.living(tracked).tolist() == [ids[0], -1, -1, ids[2], -1]
     assert tracked.tolist() == [ids[0], -1, ids[1], ids[2], ids[3]]  # a copy
+
+
+def _seen_by_all(octaves: list[int]) -> Map:
+    """Keyframes 0..len(octaves)-1, each seeing the same 10 points, keyframe k at pyramid level
+    octaves[k]."""
+    m = Map()
+    ids = m.add_points(np.zeros((10, 3)), np.zeros((10, 32), np.uint8), 0, n_obs=0)
+    uv = np.zeros((10, 2))
+    for k, level in enumerate(octaves):
+        kps = _kps(uv, np.zeros((10, 32), np.uint8))
+        kps.octaves[:] = level
+        m.add_keyframe(k, float(k), np.eye(4), kps, uv, ids.copy())
+    return m
+
+
+def test_keyframes_whose_points_three_others_see_are_culled_oldest_first():
+    m = _seen_by_all([0] * 6)
+    config = MappingConfig(cull_keyframe_share=0.9, cull_keyframe_observers=3)
+    culled = cull_redundant_keyframes(m, config)
+    # 1 has 0, 2, 3, 4, 5 beside it; 2 then 0, 3, 4, 5; 3 then 0, 4, 5; 4 only 0 and 5
+    assert [kf.id for kf in culled] == [1, 2, 3]
+    assert [kf.culled for kf in m.keyframes] == [False, True, True, True, False, False]
+    assert [kf.has_data for kf in m.keyframes] == [True, False, False, False, True, True]
+    assert all(len(kf.archive) == 10 for kf in culled)  # their landmarks stay
+    assert m.n_points == 10 and m.n_obs[:10].tolist() == [3] * 10
+    assert cull_redundant_keyframes(m, config) == []  # the first and the newest are kept
+    assert cull_redundant_keyframes(_seen_by_all([0] * 6), MappingConfig()) == []  # off
+
+
+def test_an_observer_counts_only_at_a_like_or_finer_scale():
+    config = MappingConfig(cull_keyframe_share=0.9, cull_keyframe_observers=3)
+    # keyframe 1 at level 0: the others see its points two levels coarser, so it stays; those
+    # at level 2 see each other's at a like scale (2 first, then 3 with 0, 1 and 4 beside it)
+    culled = cull_redundant_keyframes(_seen_by_all([2, 0, 2, 2, 2]), config)
+    assert [kf.id for kf in culled] == [2, 3]
+    # one level coarser still counts (ORB-SLAM's rule)
+    culled = cull_redundant_keyframes(_seen_by_all([1, 0, 1, 1, 1]), config)
+    assert [kf.id for kf in culled] == [1, 2]
+
+
+def test_a_keyframe_of_which_too_few_points_are_seen_elsewhere_stays():
+    m = _seen_by_all([0] * 5)
+    m.remove_observations(m.keyframes[0], np.arange(2))  # points 0-1 lose two observers
+    m.remove_observations(m.keyframes[4], np.arange(2))
+    # keyframes 1-3: points 0-1 are seen by two others only: 80 % redundant, under 90 %
+    config = MappingConfig(cull_keyframe_share=0.9, cull_keyframe_observers=3)
+    assert cull_redundant_keyframes(m, config) == []
+    config = MappingConfig(cull_keyframe_share=0.8, cull_keyframe_observers=3)
+    assert [kf.id for kf in cull_redundant_keyframes(m, config)] == [1, 2]
+
+
+def test_the_window_and_the_local_map_skip_culled_keyframes():
+    m = _seen_by_all([0] * 6)
+    cull_redundant_keyframes(m, MappingConfig(cull_keyframe_share=0.9))
+    assert [kf.id for kf in m.recent_keyframes(2)] == [4, 5]
+    assert [kf.id for kf in m.recent_keyframes(3)] == [0, 4, 5]
+    m.release_old_keyframes(2)  # the last two that hold data keep it
+    assert [kf.has_data for kf in m.keyframes] == [False, False, False, False, True, True]
+    assert [kf.culled for kf in m.keyframes] == [False, True, True, True, False, False]

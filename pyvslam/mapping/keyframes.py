@@ -69,3 +69,42 @@ def triangulation_partners(the_map: Map, n: int) -> list[Keyframe]:
     share most points, the far ones give the parallax that forward motion lacks."""
     kfs = the_map.recent_keyframes(2 ** (n - 1) + 1)[:-1]
     return [kfs[-(2**k)] for k in range(n) if 2**k <= len(kfs)]
+
+
+def cull_redundant_keyframes(the_map: Map, config: MappingConfig) -> list[Keyframe]:
+    """ORB-SLAM's keyframe culling: release the keyframes whose points other keyframes see well
+    enough; returns them, oldest first.
+
+    A keyframe is redundant when at least ``cull_keyframe_share`` of its living points are seen
+    by ``cull_keyframe_observers`` other keyframes as well, each at the same pyramid level as
+    it or finer, or one level coarser (a point seen that well elsewhere is not needed from it).
+    The map's first keyframe and its newest are kept. Keyframes are judged oldest first, and a
+    culled one no longer counts as an observer, so two keyframes that see the same points are
+    not both culled for each other.
+    """
+    if config.cull_keyframe_share <= 0 or len(the_map.keyframes) < 3:
+        return []
+    kfs = [kf for kf in the_map.keyframes if kf.has_data]
+    seen = [kf.point_ids >= 0 for kf in kfs]
+    ids = np.unique(np.concatenate([kf.point_ids[s] for kf, s in zip(kfs, seen)]))
+    # level[r, c]: the pyramid level at which keyframe r sees point ids[c] (a large value: not)
+    level = np.full((len(kfs), len(ids)), np.iinfo(np.int32).max, np.int64)
+    for r, (kf, s) in enumerate(zip(kfs, seen)):
+        level[r, np.searchsorted(ids, kf.point_ids[s])] = kf.keypoints.octaves[s]
+    keep = {the_map.keyframes[0].id, the_map.keyframes[-1].id}
+    culled = []
+    for r, kf in enumerate(kfs):
+        if kf.id in keep:
+            continue
+        cols = np.searchsorted(ids, kf.point_ids[seen[r]])
+        cols = cols[the_map.alive[ids[cols]]]
+        if len(cols) == 0:
+            continue
+        others = level[:, cols] <= level[r, cols] + 1
+        others[r] = False
+        share = float((others.sum(axis=0) >= config.cull_keyframe_observers).mean())
+        if share >= config.cull_keyframe_share:
+            the_map.cull_keyframe(kf)
+            level[r] = np.iinfo(np.int32).max
+            culled.append(kf)
+    return culled

@@ -2,8 +2,9 @@
 
 ORB-SLAM's local-mapping thread, in this process and at fixed points of the frame sequence: a
 new keyframe gets new points triangulated against earlier keyframes, young points that tracking
-rarely finds are culled, old keyframes give up their observations, and a local bundle
-adjustment refines the keyframes around the new one and their points.
+rarely finds are culled, redundant keyframes (``mapping.cull_keyframe_share``) and old ones give
+up their observations, and a local bundle adjustment refines the keyframes around the new one
+and their points.
 
 The bundle adjustment can be deferred (``backend.deferred_s``): the window is built when its
 keyframe arrives, optimized (in the helper process, :mod:`pyvslam.backend.helper`) while the
@@ -24,7 +25,7 @@ from ..backend.window import Window, apply_window, build_window, solve_window
 from ..config import VOConfig
 from ..geometry import invert
 from ..types import Keypoints
-from .keyframes import cull_recent_points, triangulation_partners
+from .keyframes import cull_recent_points, cull_redundant_keyframes, triangulation_partners
 from .map import Keyframe, Map
 from .triangulation import triangulate_pair
 
@@ -50,6 +51,7 @@ class LocalMapper:
         # the window being optimized: (window, helper ticket or None, its newest keyframe)
         self._pending: tuple[Window, int | None, Keyframe] | None = None
         self.windows = 0  # local bundle adjustments written
+        self.culled: list[Keyframe] = []  # the keyframes the last insertion culled
 
     @property
     def helper(self):
@@ -117,6 +119,7 @@ class LocalMapper:
         for other in triangulation_partners(the_map, cfg.triangulation_neighbours):
             triangulate_pair(the_map, kf, other, self.K, cfg, self.config.features.scale_factor)
         cull_recent_points(the_map, kf.id, cfg)
+        self.culled = cull_redundant_keyframes(the_map, cfg)
         the_map.release_old_keyframes(cfg.keep_keyframes)
         backend = self.config.backend
         if backend.enabled and n_before % max(backend.every_keyframes, 1) == 0:

@@ -92,6 +92,7 @@ class Keyframe:
         self.uv: np.ndarray | None = uv
         self.point_ids: np.ndarray | None = point_ids
         self.archive: Landmarks | None = None
+        self.culled = False  # redundant: released early by Map.cull_keyframe
 
     @property
     def T_cam_world(self) -> np.ndarray:
@@ -335,23 +336,40 @@ class Map:
 
     def recent_keyframes(self, n: int) -> list[Keyframe]:
         """The last ``n`` keyframes that still hold data, oldest first."""
-        return [kf for kf in self.keyframes[-n:] if kf.has_data]
+        out = []
+        for kf in reversed(self.keyframes):
+            if len(out) == n:
+                break
+            if kf.has_data:
+                out.append(kf)
+        return out[::-1]
 
     def release_old_keyframes(self, keep: int) -> None:
-        """Keep full data for the last ``keep`` keyframes; drop it (and orphaned points) before.
+        """Keep full data for the last ``keep`` keyframes that hold it; drop it (and orphaned
+        points) before.
 
         A released keyframe keeps its covisibility edges as they were at its release.
         """
         self.covisibility()
-        for kf in self.keyframes[:-keep] if keep > 0 else self.keyframes:
-            if not kf.has_data:
-                continue
-            archive = landmarks(self, kf)
-            seen = kf.point_ids[kf.point_ids >= 0]
-            self.remove_observations(kf, np.flatnonzero(kf.point_ids >= 0))
-            orphans = seen[~self.alive[seen]]
-            self.forgotten[orphans] = True  # good points, only out of the local map: kept
-            kf.release(archive)
+        recent = {kf.id for kf in self.recent_keyframes(keep)}
+        for kf in self.keyframes:
+            if kf.has_data and kf.id not in recent:
+                self._release(kf)
+
+    def cull_keyframe(self, kf: Keyframe) -> None:
+        """Release a redundant keyframe now (ORB-SLAM's keyframe culling): it gives up its
+        observations as an old keyframe does, keeps its pose and landmarks, and is marked."""
+        self.covisibility()
+        self._release(kf)
+        kf.culled = True
+
+    def _release(self, kf: Keyframe) -> None:
+        archive = landmarks(self, kf)
+        seen = kf.point_ids[kf.point_ids >= 0]
+        self.remove_observations(kf, np.flatnonzero(kf.point_ids >= 0))
+        orphans = seen[~self.alive[seen]]
+        self.forgotten[orphans] = True  # good points, only out of the local map: kept
+        kf.release(archive)
 
     def surviving_points(self) -> np.ndarray:
         """(N, 3) float64 the living points and those forgotten with old keyframes."""
