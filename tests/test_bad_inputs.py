@@ -164,7 +164,7 @@ def numeric_keys():
 
 def test_nan_and_inf_are_refused_for_every_float_key():
     floats = [key for key, _, value in numeric_keys() if isinstance(value, float)]
-    assert len(floats) == 27
+    assert len(floats) == 28
     for key in floats:
         with pytest.raises(ConfigError, match="NaN"):
             cfg.override(cfg.VOConfig(), {key: "nan"})
@@ -174,7 +174,7 @@ def test_nan_and_inf_are_refused_for_every_float_key():
 
 def test_every_numeric_key_declares_a_range_holding_its_default():
     keys = list(numeric_keys())
-    assert len(keys) == 74
+    assert len(keys) == 76
     for key, f, value in keys:
         rng = f.metadata.get("range")
         assert rng is not None, f"{key} has no range"
