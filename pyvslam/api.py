@@ -439,11 +439,13 @@ class _RunState:
             self.viewer.frame(prepared, res, self.records[-1], self.vo)
 
     def counts(self) -> dict[str, int]:
+        from .odometry import EVENTS
+
         out = {state.name: 0 for state in TrackState}
         for rec in self.records:
             out[rec["state"]] += 1
         vo_counts = getattr(self.vo, "counts", {}) or {}
-        for key in ("relocalizations", "reinitializations", "loops", "merges", "culled_keyframes"):
+        for key in EVENTS:
             out[key] = int(vo_counts.get(key, 0))
         return out
 

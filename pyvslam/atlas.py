@@ -78,14 +78,19 @@ class PoseRecord:
         """A frame posed at ``T_world_cam`` (4, 4) while ``reference`` was where it is now."""
         self._rows.append((timestamp, reference, reference.T_cam_world @ T_world_cam))
 
-    def reparent(self, culled: Keyframe, successor: Keyframe) -> None:
-        """The frames posed from ``culled`` (and ``culled`` itself, now no keyframe) are posed
-        from ``successor`` from now on, where they are now; ``culled`` leaves the keyframes."""
-        T_new_old = successor.T_cam_world @ culled.T_world_cam
-        for i, (t, kf, T) in enumerate(self._rows):
-            if kf is culled:
-                self._rows[i] = (t, successor, T_new_old @ T)
-        self.keyframes.remove(culled)
+    def reparent(self, culled: list[Keyframe], the_map: Map) -> int:
+        """The frames posed from each culled keyframe of ``the_map`` (and the keyframe itself,
+        now none) are posed from the next keyframe that holds data, where they are now, as
+        ORB-SLAM's spanning tree gives them a new parent; returns how many were culled."""
+        for old in culled:
+            later = the_map.keyframes[the_map.keyframes.index(old) + 1 :]
+            new = next(kf for kf in later if kf.has_data)
+            T_new_old = new.T_cam_world @ old.T_world_cam
+            self._rows = [
+                (t, new, T_new_old @ T) if kf is old else (t, kf, T) for t, kf, T in self._rows
+            ]
+            self.keyframes.remove(old)
+        return len(culled)
 
     def rescale(self, scales: dict[int, float]) -> None:
         """Keyframes (id -> scale) whose surroundings were scaled: so are their frames' offsets."""

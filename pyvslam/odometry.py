@@ -57,6 +57,8 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 STAGES = ("detect", "filter", "track", "map", "ba")
+# what VisualOdometry.counts holds besides the frames per state
+EVENTS = ("relocalizations", "reinitializations", "loops", "merges", "culled_keyframes")
 
 
 @dataclass(frozen=True)
@@ -130,10 +132,7 @@ class VisualOdometry:
         self.atlas = Atlas(self.K, self.config, size, seed)  # every map; its breaks, loops, merges
         a = self.atlas
         self.breaks, self.loops, self.merges, self.losses = a.breaks, a.loops, a.merges, a.losses
-        self.counts: dict[str, int] = {s.name: 0 for s in TrackState}
-        self.counts.update(
-            relocalizations=0, reinitializations=0, loops=0, merges=0, culled_keyframes=0
-        )
+        self.counts: dict[str, int] = dict.fromkeys([s.name for s in TrackState] + [*EVENTS], 0)
         self._poses = self.atlas.poses
         self.motion = MotionModel()
         self._last_ids = np.zeros(0, np.int64)  # the points the last frame tracked
@@ -249,10 +248,7 @@ class VisualOdometry:
                 the_map, frame.index, frame.timestamp, T_wc, kps, uv, res.point_ids, timings
             )
             self._poses.add_keyframe(kf)
-            self.counts["culled_keyframes"] += len(self.mapper.culled)
-            for old in self.mapper.culled:  # ORB-SLAM's spanning tree: to the next keyframe
-                later = the_map.keyframes[the_map.keyframes.index(old) + 1 :]
-                self._poses.reparent(old, next(k for k in later if k.has_data))
+            self.counts["culled_keyframes"] += self._poses.reparent(self.mapper.culled, the_map)
             self.motion.T_cw_last, self._last_ids = kf.T_cam_world, kf.point_ids
             self._ref_kf, self._frames_since_kf = kf, 0
             fix = self.atlas.recognize(kf, the_map, frame.index, self._apply_last_window)

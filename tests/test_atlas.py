@@ -262,8 +262,8 @@ def test_the_frames_of_a_culled_keyframe_follow_the_next_one():
     record.add_frame(1.5, kf1, _pose(1.5, 5.0))
     record.add_keyframe(kf2)
     before = record.trajectory().T_world_cam
-    m.cull_keyframe(kf1)
-    record.reparent(kf1, kf2)
+    m.release(kf1, culled=True)
+    assert record.reparent([kf1], m) == 1
     np.testing.assert_allclose(record.trajectory().T_world_cam, before, atol=1e-12)
     assert [kf.id for kf in record.keyframes] == [0, 2]
     m.set_keyframe_pose(kf2, _pose(2.0, 0.0) @ _pose(0.1))  # kf2 moves 0.1 m: so do they

@@ -104,7 +104,8 @@ def cull_redundant_keyframes(the_map: Map, config: MappingConfig) -> list[Keyfra
         others[r] = False
         share = float((others.sum(axis=0) >= config.cull_keyframe_observers).mean())
         if share >= config.cull_keyframe_share:
-            the_map.cull_keyframe(kf)
+            the_map.covisibility()
+            the_map.release(kf, culled=True)
             level[r] = np.iinfo(np.int32).max
             culled.append(kf)
     return culled

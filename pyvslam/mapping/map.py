@@ -92,7 +92,7 @@ class Keyframe:
         self.uv: np.ndarray | None = uv
         self.point_ids: np.ndarray | None = point_ids
         self.archive: Landmarks | None = None
-        self.culled = False  # redundant: released early by Map.cull_keyframe
+        self.culled = False  # redundant: released early (Map.release)
 
     @property
     def T_cam_world(self) -> np.ndarray:
@@ -102,10 +102,10 @@ class Keyframe:
     def has_data(self) -> bool:
         return self.point_ids is not None
 
-    def release(self, archive: Landmarks) -> None:
+    def release(self, archive: Landmarks, culled: bool = False) -> None:
         """Drop features and observations; the pose and ``archive`` stay."""
         self.keypoints = self.uv = self.point_ids = None
-        self.archive = archive
+        self.archive, self.culled = archive, culled
 
 
 class Map:
@@ -336,40 +336,23 @@ class Map:
 
     def recent_keyframes(self, n: int) -> list[Keyframe]:
         """The last ``n`` keyframes that still hold data, oldest first."""
-        out = []
-        for kf in reversed(self.keyframes):
-            if len(out) == n:
-                break
-            if kf.has_data:
-                out.append(kf)
-        return out[::-1]
+        return [kf for kf in self.keyframes if kf.has_data][-n:] if n > 0 else []
 
     def release_old_keyframes(self, keep: int) -> None:
-        """Keep full data for the last ``keep`` keyframes that hold it; drop it (and orphaned
-        points) before.
-
-        A released keyframe keeps its covisibility edges as they were at its release.
-        """
+        """Keep full data for the last ``keep`` keyframes that hold it; release those before."""
         self.covisibility()
-        recent = {kf.id for kf in self.recent_keyframes(keep)}
-        for kf in self.keyframes:
-            if kf.has_data and kf.id not in recent:
-                self._release(kf)
+        held = [kf for kf in self.keyframes if kf.has_data]
+        for kf in held[: max(len(held) - keep, 0)]:
+            self.release(kf)
 
-    def cull_keyframe(self, kf: Keyframe) -> None:
-        """Release a redundant keyframe now (ORB-SLAM's keyframe culling): it gives up its
-        observations as an old keyframe does, keeps its pose and landmarks, and is marked."""
-        self.covisibility()
-        self._release(kf)
-        kf.culled = True
-
-    def _release(self, kf: Keyframe) -> None:
-        archive = landmarks(self, kf)
-        seen = kf.point_ids[kf.point_ids >= 0]
+    def release(self, kf: Keyframe, culled: bool = False) -> None:
+        """Drop ``kf``'s features and observations (orphaned points stay, as forgotten), not its
+        pose and landmarks; ``culled``: as redundant (ORB-SLAM's culling), not as old. Call
+        :meth:`covisibility` first: a released keyframe keeps its edges as they were."""
+        archive, seen = landmarks(self, kf), kf.point_ids[kf.point_ids >= 0]
         self.remove_observations(kf, np.flatnonzero(kf.point_ids >= 0))
-        orphans = seen[~self.alive[seen]]
-        self.forgotten[orphans] = True  # good points, only out of the local map: kept
-        kf.release(archive)
+        self.forgotten[seen[~self.alive[seen]]] = True  # orphans: good points out of the local map
+        kf.release(archive, culled)
 
     def surviving_points(self) -> np.ndarray:
         """(N, 3) float64 the living points and those forgotten with old keyframes."""
