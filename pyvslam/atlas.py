@@ -82,14 +82,17 @@ class PoseRecord:
         """The frames posed from each culled keyframe of ``the_map`` (and the keyframe itself,
         now none) are posed from the next keyframe that holds data, where they are now, as
         ORB-SLAM's spanning tree gives them a new parent; returns how many were culled."""
+        moves = {}  # culled keyframe id -> (new parent, T_new_old)
         for old in culled:
             later = the_map.keyframes[the_map.keyframes.index(old) + 1 :]
             new = next(kf for kf in later if kf.has_data)
-            T_new_old = new.T_cam_world @ old.T_world_cam
-            self._rows = [
-                (t, new, T_new_old @ T) if kf is old else (t, kf, T) for t, kf, T in self._rows
-            ]
+            moves[old.id] = (new, new.T_cam_world @ old.T_world_cam)
             self.keyframes.remove(old)
+        if moves:  # one pass over every frame's row, however many were culled
+            self._rows = [
+                (t, moves[kf.id][0], moves[kf.id][1] @ T) if kf.id in moves else (t, kf, T)
+                for t, kf, T in self._rows
+            ]
         return len(culled)
 
     def rescale(self, scales: dict[int, float]) -> None:

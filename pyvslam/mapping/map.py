@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from itertools import islice
 
 import numpy as np
 
@@ -336,7 +337,7 @@ class Map:
 
     def recent_keyframes(self, n: int) -> list[Keyframe]:
         """The last ``n`` keyframes that still hold data, oldest first."""
-        return [kf for kf in self.keyframes if kf.has_data][-n:] if n > 0 else []
+        return list(islice((kf for kf in reversed(self.keyframes) if kf.has_data), max(n, 0)))[::-1]
 
     def release_old_keyframes(self, keep: int) -> None:
         """Keep full data for the last ``keep`` keyframes that hold it; release those before."""
