@@ -89,6 +89,15 @@ class InitConfig:
     # (the ``handheld`` preset: 5, as a 30 Hz hand-held camera moves 1.5 cm in that time).
     max_frames_apart: int = num(15, 1, COUNT)
     min_frames_apart: int = num(1, 1, COUNT)
+    # The run's first map only: while its first view still shares patient_matches matches with
+    # the frame, no pair closer than patient_frames_apart frames is tried (0: off; the
+    # ``handheld`` preset: 15). A camera that has hardly left its first view loses nothing by
+    # waiting, and the first map's depths are what later frames measure their own translation
+    # against: at a short baseline their noise makes the tracking read a sideways step as a
+    # turn. A map started after a loss starts as soon as it can (measured: waiting there too
+    # cost fr1_rpy more new maps).
+    patient_frames_apart: int = num(0, 0, COUNT)
+    patient_matches: int = num(400, 8, COUNT)
     match_ratio: float = num(0.8, 0.0, 1.0, lo_open=True)
     # The model of a general (non-planar) scene: "essential", the five-point essential matrix
     # (calibrated; USAC with local optimization), or "fundamental", ORB-SLAM's eight-point F.

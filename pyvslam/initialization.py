@@ -67,6 +67,7 @@ class MapInitializer:
         self.seed = seed
         self.anchor: np.ndarray | None = None  # T_world_cam where a new map starts (None: origin)
         self._reference: _Reference | None = None
+        self.maps_started = 0
 
     def reset(self) -> None:
         """Forget the reference view: the next frame becomes the first view."""
@@ -97,6 +98,8 @@ class MapInitializer:
         if len(pairs) < cfg.min_matches:
             self._reference = _Reference(frame.index, frame.timestamp, kps, uv)
             return len(pairs)
+        if self._waits(frame.index - ref.index, len(pairs)):
+            return len(pairs)
         res = initialize_two_view(ref.uv[pairs[:, 0]], uv[pairs[:, 1]], self.K, cfg, self.seed)
         if not isinstance(res, TwoViewResult):
             log.debug(
@@ -109,6 +112,16 @@ class MapInitializer:
         self._reference = None
         return self._new_map(ref, frame, kps, uv, pairs, res, first_keyframe_id)
 
+    def _waits(self, frames_apart: int, n_matches: int) -> bool:
+        """The first map waits for a wider baseline while its first view is still in sight
+        (``init.patient_frames_apart``)."""
+        cfg = self.config.init
+        return (
+            self.maps_started == 0
+            and frames_apart < cfg.patient_frames_apart
+            and n_matches >= cfg.patient_matches
+        )
+
     def _new_map(self, ref, frame, kps, uv, pairs, res: TwoViewResult, first_id: int) -> NewMap:
         pairs_used = pairs[res.match_index]
         scale = 1.0 / np.median(res.points_cam1[:, 2])  # median depth 1 in a fresh map
@@ -117,6 +130,7 @@ class MapInitializer:
         T_c2c1[:3, 3] *= scale
         X = res.points_cam1 * scale @ anchor[:3, :3].T + anchor[:3, 3]
         the_map = Map(first_keyframe_id=first_id)
+        self.maps_started += 1
         ids = the_map.add_points(X, ref.keypoints.descriptors[pairs_used[:, 0]], first_id, 0)
         pid1 = np.full(len(ref.keypoints), -1, np.int64)
         pid1[pairs_used[:, 0]] = ids

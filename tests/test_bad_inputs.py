@@ -174,7 +174,7 @@ def test_nan_and_inf_are_refused_for_every_float_key():
 
 def test_every_numeric_key_declares_a_range_holding_its_default():
     keys = list(numeric_keys())
-    assert len(keys) == 76
+    assert len(keys) == 78
     for key, f, value in keys:
         rng = f.metadata.get("range")
         assert rng is not None, f"{key} has no range"

@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyvslam.config import InitConfig
+from pyvslam.config import InitConfig, override, resolve
 from pyvslam.frontend.initializer import (
     TwoViewRejection,
     TwoViewResult,
     initialize_two_view,
     rotation_free_parallax,
 )
+from pyvslam.initialization import MapInitializer, NewMap
+from pyvslam.types import Frame, Keypoints
 
 K = np.array([[700.0, 0, 600], [0, 700.0, 185], [0, 0, 1]])
 
@@ -179,3 +181,49 @@ def test_most_inliers_must_triangulate_in_front_of_both_views():
     accepted = initialize_two_view(uv1, uv2, K, InitConfig(min_good_share=0.0), seed=0)
     assert isinstance(accepted, TwoViewResult), accepted
     assert _angle_deg(accepted.T_cam2_cam1[:3, :3], R) < 0.5
+
+
+def _sliding_frames(n_frames: int, step_m: float, n_points: int = 600):
+    """(Frame, Keypoints, uv) of a camera sliding sideways ``step_m`` a frame before a general
+    scene, every point seen in every frame with the same descriptor (so all of them match)."""
+    rng = np.random.default_rng(4)
+    X = np.c_[
+        rng.uniform(-2, 2, n_points), rng.uniform(-1, 1, n_points), rng.uniform(1.5, 6, n_points)
+    ]
+    desc = rng.integers(0, 256, (n_points, 32), dtype=np.uint8)
+    image = np.zeros((370, 1200), np.uint8)
+    out = []
+    for i in range(n_frames):
+        _, uv = _views(X, np.eye(3), np.array([-step_m * i, 0.0, -0.5 * step_m * i]), 0.3, i)
+        kps = Keypoints(
+            uv.astype(np.float32),
+            np.full(n_points, 31.0, np.float32),
+            np.zeros(n_points, np.int32),
+            np.zeros(n_points, np.float32),
+            np.ones(n_points, np.float32),
+            desc,
+        )
+        out.append((Frame(i, 0.1 * i, image), kps, uv))
+    return out
+
+
+def _first_map_frame(starter: MapInitializer, frames) -> int | None:
+    """Frames go to the initializer until one starts a map; that frame's index, else None."""
+    for frame, kps, uv in frames:
+        if isinstance(starter.add(frame, kps, uv, first_keyframe_id=0), NewMap):
+            return frame.index
+    return None
+
+
+def test_the_first_map_waits_for_a_wider_baseline_while_its_view_holds():
+    """600 points in view all along: a pair 5 frames apart (5.6 cm at 1.5-6 m) would do, but the
+    first map waits for 15 frames apart; a map after it (a new map after a loss) does not."""
+    frames = _sliding_frames(20, step_m=0.01)
+    hurried = override(resolve("handheld"), {"init.patient_frames_apart": 0})
+    assert _first_map_frame(MapInitializer(K, hurried, seed=0), frames) == 5
+    starter = MapInitializer(K, resolve("handheld"), seed=0)
+    assert starter.config.init.patient_frames_apart == 15
+    assert _first_map_frame(starter, frames) == 15
+    assert _first_map_frame(starter, frames) == 5  # the second map: no waiting
+    few = override(resolve("handheld"), {"init.patient_matches": 601})
+    assert _first_map_frame(MapInitializer(K, few, seed=0), frames) == 5  # its view is going
