@@ -90,12 +90,14 @@ class InitConfig:
     max_frames_apart: int = num(15, 1, COUNT)
     min_frames_apart: int = num(1, 1, COUNT)
     # The run's first map only: while its first view still shares patient_matches matches with
-    # the frame, no pair closer than patient_frames_apart frames is tried (0: off; the
-    # ``handheld`` preset: 15). A camera that has hardly left its first view loses nothing by
-    # waiting, and the first map's depths are what later frames measure their own translation
-    # against: at a short baseline their noise makes the tracking read a sideways step as a
-    # turn. A map started after a loss starts as soon as it can (measured: waiting there too
-    # cost fr1_rpy more new maps).
+    # the frame, no pair closer than patient_frames_apart frames is tried (0: off). A camera
+    # that has hardly left its first view loses nothing by waiting, and the first map's depths
+    # are what later frames measure their own translation against: at a short baseline their
+    # noise makes the tracking read a sideways step as a turn (rotation_handheld with the
+    # ``handheld`` preset and 15: 1.08 % of the path against 1.61 %). Not in that preset: the
+    # walks of room_handheld and loop_room (0.33 m/s) have their parallax by frame 5, and
+    # waiting cost loop_room its loops (benchmarks/RESULTS.md). A map started after a loss
+    # starts as soon as it can (waiting there too cost fr1_rpy more new maps).
     patient_frames_apart: int = num(0, 0, COUNT)
     patient_matches: int = num(400, 8, COUNT)
     match_ratio: float = num(0.8, 0.0, 1.0, lo_open=True)

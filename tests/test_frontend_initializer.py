@@ -219,11 +219,12 @@ def test_the_first_map_waits_for_a_wider_baseline_while_its_view_holds():
     """600 points in view all along: a pair 5 frames apart (5.6 cm at 1.5-6 m) would do, but the
     first map waits for 15 frames apart; a map after it (a new map after a loss) does not."""
     frames = _sliding_frames(20, step_m=0.01)
-    hurried = override(resolve("handheld"), {"init.patient_frames_apart": 0})
+    hurried = resolve("handheld")
+    assert hurried.init.patient_frames_apart == 0  # off unless asked for
     assert _first_map_frame(MapInitializer(K, hurried, seed=0), frames) == 5
-    starter = MapInitializer(K, resolve("handheld"), seed=0)
-    assert starter.config.init.patient_frames_apart == 15
+    patient = override(hurried, {"init.patient_frames_apart": 15})
+    starter = MapInitializer(K, patient, seed=0)
     assert _first_map_frame(starter, frames) == 15
     assert _first_map_frame(starter, frames) == 5  # the second map: no waiting
-    few = override(resolve("handheld"), {"init.patient_matches": 601})
+    few = override(patient, {"init.patient_matches": 601})
     assert _first_map_frame(MapInitializer(K, few, seed=0), frames) == 5  # its view is going

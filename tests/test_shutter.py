@@ -148,9 +148,7 @@ def rolling_turn(tmp_path_factory):
     )
     out = {}
     for readout in (-1.0, 0.0):  # the camera's 30 ms, and none
-        # the first map as early as it can (frame 5): the shutter's effect, not the baseline's
-        changes = {"tracking.readout_s": readout, "init.patient_frames_apart": 0}
-        config = override(resolve("handheld"), changes)
+        config = override(resolve("handheld"), {"tracking.readout_s": readout})
         result = pyvslam.run(
             images=None,
             seq=str(folder),

@@ -3,9 +3,9 @@
 rotation_handheld (render seed 2, all hand-held effects) turns at 50 degrees/s while the hand
 drifts a few centimetres. Started on frames 0 and 5 (1.5 cm apart), the first map's depths are
 so noisy that the tracking reads nearly every sideways step as a turn; waiting while the first
-view holds (``init.patient_frames_apart``, the preset's 15 frames) keeps half of them.
-Measured on the first 150 frames (run seed 0): x and y slopes 0.52 and 0.59 with the preset,
-0.05 and 0.07 without the wait; ATE 18 mm against 27 mm.
+view holds (``--set init.patient_frames_apart=15`` on the preset) keeps half of them.
+Measured on the first 150 frames (run seed 0): x and y slopes 0.52 and 0.59 with the wait,
+0.05 and 0.07 with the preset alone; ATE 18 mm against 27 mm.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def turning_runs(tmp_path_factory):
-    """{patient_frames_apart: (run result, axis recovery)} for the preset's 15 and for 0."""
+    """{patient_frames_apart: (run result, axis recovery)} for 15 and the preset's 0."""
     from pyvslam.datasets.synth import render
 
     folder = render(tmp_path_factory.mktemp("rot") / "r", "rotation_handheld", frames=150, seed=2)

@@ -9,7 +9,6 @@ init:
   min_good_share: 0.9                  # default 0: ORB-SLAM's nMinGood, 90% of the inliers triangulated
   min_frames_apart: 5                  # default 1: 1.5 cm of a hand-held step at 30 Hz
   max_frames_apart: 30                 # default 15: the first view is kept while it matches
-  patient_frames_apart: 15             # default 0: the first map waits for 5 cm while its view holds
 tracking:
   rotation_prediction: true            # default false: search again from the frame-to-frame rotation
 mapping:
