@@ -84,25 +84,28 @@ def assert_valid_partial(out: Path) -> dict:
 
 def test_sigint_leaves_a_valid_partial_run(tmp_path):
     out, log = tmp_path / "out", tmp_path / "log.txt"
-    proc = start(["run", "--max-frames", "60", "--out", str(out), *FAST], log, tmp_path)
+    # the whole demo clip with the default features: seconds of work, so the run is still going
+    # when the signals come (with FAST a fast machine finishes 60 frames in one second)
+    proc = start(["run", "--out", str(out)], log, tmp_path)
     wait_for(lambda: frames_shown(log) >= 2, proc, "two frames were processed")
     helpers = _helper_children(proc.pid)
-    if helpers:  # a terminal's Ctrl-C reaches the bundle-adjustment helper too: it ignores it
-        # from its first line on, once its interpreter has started (on a busy machine that
-        # takes a while): the kernel's mask of ignored signals says when
-        wait_for(lambda: _ignores_sigint(helpers[0]), proc, "the helper ignored SIGINT")
-        os.kill(helpers[0], signal.SIGINT)
-        time.sleep(0.2)
-        assert Path(f"/proc/{helpers[0]}").exists()
+    for helper in helpers or []:  # a terminal's Ctrl-C reaches the helpers too: they ignore
+        # it from their first line on, once the interpreter has started (on a busy machine
+        # that takes a while): the kernel's mask of ignored signals says when
+        wait_for(lambda h=helper: _ignores_sigint(h), proc, "the helper ignored SIGINT")
+        os.kill(helper, signal.SIGINT)
+    time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it was interrupted"
+    assert all(Path(f"/proc/{h}").exists() for h in helpers or [])
     proc.send_signal(signal.SIGINT)
     assert finish(proc) == 130
     assert_valid_partial(out)
     assert "interrupted" in log.read_text(errors="replace")
     if helpers is None:
         return  # no /proc children list here
-    # the helper starts with the first window (none yet after a frame or two); any that was
-    # started goes with its run
-    assert len(helpers) <= 1
+    # at most the two (the local windows' and a loop's global adjustment's, started with the
+    # run or its first window); any that was started goes with its run
+    assert len(helpers) <= 2
     deadline = time.monotonic() + 10
     while any(Path(f"/proc/{h}").exists() for h in helpers) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -134,9 +137,8 @@ def _helper_children(pid: int) -> list[int] | None:
 
 def test_second_run_on_the_same_folder_is_refused_then_sigterm(tmp_path):
     out = tmp_path / "out"
-    first = start(
-        ["run", "--max-frames", "60", "--out", str(out), *FAST], tmp_path / "a.txt", tmp_path
-    )
+    # the whole demo clip with the default features, still going when the refused run is done
+    first = start(["run", "--out", str(out)], tmp_path / "a.txt", tmp_path)
     wait_for(lambda: frames_shown(tmp_path / "a.txt") >= 2, first, "two frames were processed")
     second = subprocess.run(
         [sys.executable, "-m", "pyvslam", "run", "--max-frames", "5", "--out", str(out)],
