@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import EvaluationError
+from ..datasets.tum import associate
+from ..errors import DatasetError, EvaluationError
 from ..geometry import invert
 from ..types import Trajectory
 
@@ -47,17 +48,17 @@ def relative_steps(T_world_cam: np.ndarray, frames: int) -> np.ndarray:
 
 def translation_axes(est: Trajectory, gt: Trajectory, frames: int = 10) -> AxisRecovery:
     """The run ``est`` against the ground truth ``gt`` (same clock), steps ``frames`` apart."""
-    nearest = np.clip(np.searchsorted(gt.timestamps, est.timestamps), 1, len(gt) - 1)
-    left = np.abs(gt.timestamps[nearest - 1] - est.timestamps)
-    nearest = np.where(left < np.abs(gt.timestamps[nearest] - est.timestamps), nearest - 1, nearest)
-    close = np.abs(gt.timestamps[nearest] - est.timestamps) <= MAX_TIME_DIFF_S
-    if close.sum() < frames + 3:
+    try:  # the true pose nearest in time to each of the run's, as a sequence's images get theirs
+        truth = associate(gt, est.timestamps, MAX_TIME_DIFF_S)
+    except DatasetError:  # none within the bound
+        truth = Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
+    if len(truth) < frames + 3:
         raise EvaluationError(
-            f"{int(close.sum())} of {len(est)} poses have a true pose within "
+            f"{len(truth)} of {len(est)} poses have a true pose within "
             f"{MAX_TIME_DIFF_S} s; expected at least {frames + 3} for steps of {frames} frames"
         )
-    run = relative_steps(est.T_world_cam[close], frames)
-    true = relative_steps(gt.T_world_cam[nearest[close]], frames)
+    run = relative_steps(est.T_world_cam[np.isin(est.timestamps, truth.timestamps)], frames)
+    true = relative_steps(truth.T_world_cam, frames)
     scale = float(np.sum(run * true) / np.sum(run * run))
     run = scale * run
     return AxisRecovery(
